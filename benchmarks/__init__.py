@@ -1,13 +1,13 @@
-"""Benchmarks of maglev-lpv (issue 7): synthesis, co-simulation and the main job, on demand.
+"""Benchmarks of maglev-lpv: synthesis, co-simulation and the main job, on demand.
 
 Run from the repository root (nothing to install beyond the project's dependencies):
 
-    python -m benchmarks            # everything, ~8 min on the 2-core box (more under load)
-    python -m benchmarks --quick    # small repeat counts, ~3 min
+    python -m benchmarks            # everything, about 13 min on the 2-core box
+    python -m benchmarks --quick    # small repeat counts, about 4 min
     python -m benchmarks --only synthesis,cosim --out /tmp/results.json
 
-It designs the controllers once (design.pipeline.run_design into a temporary folder), builds the
-FMUs (fmu_src.build.build_all), then measures
+It designs the controllers once (maglev_lpv.design into a temporary folder), builds the FMUs
+(maglev_lpv.build_fmus), then measures
 - synthesis (benchmarks.synthesis): LTI LMIs vs slycot hinfsyn (time and γ ratios), LPV synthesis
   for 5, 10, 20, 40, 80 grid points and ν = 0.1, 1 °/s, and the split of the paper's design
   (20 points, ν = 0.1 °/s) plus certificate into stages and layers (build, cvxpy

@@ -31,22 +31,38 @@ def _json_safe(x: Any) -> Any:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__)
-    p.add_argument("--quick", action="store_true", help="small repeat counts (and a 60 s "
-                   "in-process comparison)")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="results JSON (default "
-                   "benchmarks/results.json, gitignored)")
-    p.add_argument("--only", default=",".join(AREAS),
-                   help=f"comma-separated subset of {', '.join(AREAS)}")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="small repeat counts (and a 60 s in-process comparison)",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_OUT,
+        help="results JSON (default benchmarks/results.json, gitignored)",
+    )
+    p.add_argument(
+        "--only", default=",".join(AREAS), help=f"comma-separated subset of {', '.join(AREAS)}"
+    )
     p.add_argument("--repeats", type=int, default=None, help="override every repeat count")
     p.add_argument("--grids", default="5,10,20,40,80", help="LPV grid sizes")
     p.add_argument("--nus", default="0.1,1", help="LPV rate bounds [deg/s]")
     p.add_argument("--stop", type=float, default=600.0, help="simulated time of the ramp [s]")
-    p.add_argument("--inprocess-stop", type=float, default=None,
-                   help="horizon of the FMU vs in-process and fmpy.ssp comparisons [s] "
-                        "(default: --stop; quick: 60)")
+    p.add_argument(
+        "--inprocess-stop",
+        type=float,
+        default=None,
+        help="horizon of the FMU vs in-process and fmpy.ssp comparisons [s] "
+        "(default: --stop; quick: 60)",
+    )
     p.add_argument("--paper-repeats", type=int, default=1, help="runs of `maglev-lpv paper`")
-    p.add_argument("--controllers", type=Path, default=None,
-                   help="use these controller JSON files instead of designing them")
+    p.add_argument(
+        "--controllers",
+        type=Path,
+        default=None,
+        help="use these controller JSON files instead of designing them",
+    )
     p.add_argument("--workdir", type=Path, default=None, help="keep the design and FMUs here")
     return p
 
@@ -59,10 +75,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"unknown area(s) {sorted(unknown)}; choose from {AREAS}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    res: dict[str, Any] = {"meta": {
-        "date": f"{datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC",
-        "cpus": os.cpu_count(), "load_start": round(os.getloadavg()[0], 2),
-        "quick": args.quick, "python": sys.version.split()[0], "argv": sys.argv[1:]}}
+    res: dict[str, Any] = {
+        "meta": {
+            "date": f"{datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC",
+            "cpus": os.cpu_count(),
+            "load_start": round(os.getloadavg()[0], 2),
+            "quick": args.quick,
+            "python": sys.version.split()[0],
+            "argv": sys.argv[1:],
+        }
+    }
     from benchmarks import report
 
     with tempfile.TemporaryDirectory(prefix="maglev_bench_") as tmp:
@@ -80,14 +102,23 @@ def main(argv: list[str] | None = None) -> int:
 
             print("== synthesis …", flush=True)
             res["synthesis"] = synthesis.run(
-                args.quick, tuple(int(g) for g in args.grids.split(",")),
-                tuple(float(v) for v in args.nus.split(",")), args.repeats)
+                args.quick,
+                tuple(int(g) for g in args.grids.split(",")),
+                tuple(float(v) for v in args.nus.split(",")),
+                args.repeats,
+            )
         if "cosim" in areas and data is not None:
             from benchmarks import cosimulation
 
             print("== co-simulation …", flush=True)
-            res["cosim"] = cosimulation.run(data.fmus, data.controllers, args.quick, args.repeats,
-                                            args.stop, args.inprocess_stop)
+            res["cosim"] = cosimulation.run(
+                data.fmus,
+                data.controllers,
+                args.quick,
+                args.repeats,
+                args.stop,
+                args.inprocess_stop,
+            )
         if "paper" in areas:
             from benchmarks import mainjob
 

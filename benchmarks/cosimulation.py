@@ -36,18 +36,14 @@ CONTROLLERS = ("lpv", "hinf_pointing", "hinf_slewing", "switching")
 
 def ramp(stop_s: float = STOP_S, step_s: float = STEP_S):  # noqa: ANN201 (cosim.Scenario)
     """The paper's nominal ramp (cosim/scenarios/paper_ramp_nominal.toml) at step_s, to stop_s."""
-    from cosim.scenario import SCENARIO_DIR, load_scenario
+    from maglev_lpv.cosim.scenario import SCENARIO_DIR, load_scenario
 
     sc = load_scenario(SCENARIO_DIR / "paper_ramp_nominal.toml")
     return dataclasses.replace(sc, step=step_s, stop_time=stop_s)
 
 
 def _fmu_run(sim: Any, sc: Any, controller: str) -> Any:
-    from cosim.run import reference_parameters
-    from cosim.scenario import CONTROLLER_FMUS
-
-    return sim.run(CONTROLLER_FMUS[controller], sc.n_steps, sc.step, sc.plant_parameters(),
-                   reference_parameters(sc.reference), sc.controller_parameters.get(controller))
+    return sim.run(sc, controller)
 
 
 def _per_step(stat: Stat, sc: Any) -> dict[str, Any]:
@@ -60,13 +56,15 @@ def _per_step(stat: Stat, sc: Any) -> dict[str, Any]:
 
 
 def _laws(controllers_dir: Path, fmus: Path, sc: Any, controller: str) -> Any:
-    from cosim.inprocess import control_law
-    from cosim.master import parameter_starts
-    from design.artifacts import read_controller
+    from maglev_lpv.cosim.inprocess import control_law
+    from maglev_lpv.cosim.master import parameter_starts
+    from maglev_lpv.design.artifacts import read_controller
 
-    tables = {n: read_controller(Path(controllers_dir) / f"{n}.json")
-              for n in ("lpv", "hinf_pointing", "hinf_slewing")
-              if (Path(controllers_dir) / f"{n}.json").is_file()}
+    tables = {
+        n: read_controller(Path(controllers_dir) / f"{n}.json")
+        for n in ("lpv", "hinf_pointing", "hinf_slewing")
+        if (Path(controllers_dir) / f"{n}.json").is_file()
+    }
     switching = None
     if controller == "switching":  # the FMU's start values, overridden by the scenario
         fmu = Path(fmus) / "SwitchingController.fmu"
@@ -74,10 +72,11 @@ def _laws(controllers_dir: Path, fmus: Path, sc: Any, controller: str) -> Any:
     return control_law(controller, tables, sc.step, switching)
 
 
-def fmu_path(fmus: Path, controllers: tuple[str, ...], repeats: int,
-             stop_s: float = STOP_S) -> dict[str, Any]:
+def fmu_path(
+    fmus: Path, controllers: tuple[str, ...], repeats: int, stop_s: float = STOP_S
+) -> dict[str, Any]:
     """Wall time of the ramp through the FMUs per controller (after a short warm-up run)."""
-    from cosim.master import CoSimulation
+    from maglev_lpv.cosim.master import CoSimulation
 
     sc, warm = ramp(stop_s), ramp(1.0)
     out = {}
@@ -88,16 +87,19 @@ def fmu_path(fmus: Path, controllers: tuple[str, ...], repeats: int,
             stat, _ = repeat(lambda c=c: _fmu_run(sim, sc, c), repeats)
             out[c] = {**_per_step(stat, sc), "steps": sc.n_steps, "stop_s": sc.stop_time}
             rtf = sc.stop_time / stat.median
-            print(f"    FMU path {c:14s} {stat.median:7.2f} s  RTF {rtf:6.1f} (n = {stat.n})",
-                  flush=True)
+            print(
+                f"    FMU path {c:14s} {stat.median:7.2f} s  RTF {rtf:6.1f} (n = {stat.n})",
+                flush=True,
+            )
     return out
 
 
-def vs_inprocess(fmus: Path, controllers_dir: Path, controllers: tuple[str, ...], repeats: int,
-                 stop_s: float) -> dict[str, Any]:
+def vs_inprocess(
+    fmus: Path, controllers_dir: Path, controllers: tuple[str, ...], repeats: int, stop_s: float
+) -> dict[str, Any]:
     """FMU path vs cosim.inprocess on the same horizon, paired; ratio = FMU / in-process."""
-    from cosim.inprocess import simulate_inprocess
-    from cosim.master import CoSimulation
+    from maglev_lpv.cosim.inprocess import simulate_inprocess
+    from maglev_lpv.cosim.master import CoSimulation
 
     sc = ramp(stop_s)
     out = {}
@@ -105,22 +107,39 @@ def vs_inprocess(fmus: Path, controllers_dir: Path, controllers: tuple[str, ...]
         for c in controllers:
             _fmu_run(sim, ramp(1.0), c)
             law = _laws(controllers_dir, fmus, sc, c)
-            sa, sb, sr, tr_fmu, tr_in = paired(lambda c=c: _fmu_run(sim, sc, c),
-                                               lambda law=law: simulate_inprocess(sc, law),
-                                               repeats)
+            sa, sb, sr, tr_fmu, tr_in = paired(
+                lambda c=c: _fmu_run(sim, sc, c),
+                lambda law=law: simulate_inprocess(sc, law),
+                repeats,
+            )
             dev = float(np.max(np.abs(tr_fmu.theta - tr_in.theta)))
-            out[c] = {"fmu": _per_step(sa, sc), "inprocess": _per_step(sb, sc),
-                      "ratio_fmu_inprocess": sr.to_dict(), "stop_s": sc.stop_time,
-                      "steps": sc.n_steps, "max_theta_difference_rad": dev}
-            print(f"    {c:14s} FMU {sa.median:6.2f} s, in-process {sb.median:6.2f} s, ratio "
-                  f"{sr.median:.3f}", flush=True)
+            out[c] = {
+                "fmu": _per_step(sa, sc),
+                "inprocess": _per_step(sb, sc),
+                "ratio_fmu_inprocess": sr.to_dict(),
+                "stop_s": sc.stop_time,
+                "steps": sc.n_steps,
+                "max_theta_difference_rad": dev,
+            }
+            print(
+                f"    {c:14s} FMU {sa.median:6.2f} s, in-process {sb.median:6.2f} s, ratio "
+                f"{sr.median:.3f}",
+                flush=True,
+            )
     return out
 
 
-def _slave_loop(path: Path, inputs: tuple[str, ...], outputs: tuple[str, ...],
-                params: dict, u: np.ndarray | None, n: int, h: float) -> None:
+def _slave_loop(
+    path: Path,
+    inputs: tuple[str, ...],
+    outputs: tuple[str, ...],
+    params: dict,
+    u: np.ndarray | None,
+    n: int,
+    h: float,
+) -> None:
     """One FMU alone stepped by cosim.master.Slave (instantiation and cleanup included)."""
-    from cosim.master import Slave
+    from maglev_lpv.cosim.master import Slave
 
     s = Slave(path, inputs, outputs)
     try:
@@ -143,9 +162,10 @@ def vs_simulate_fmu(fmus: Path, repeats: int, stop_s: float = STOP_S) -> dict[st
     t = np.arange(n + 1) * h
     theta_ref = np.asarray(sc.reference.theta_ref(t))
     u = np.c_[theta_ref, np.full_like(t, sc.reference.final), theta_ref - 0.01]
-    signals = np.array(list(zip(t, *u.T, strict=True)),
-                       dtype=[("time", float), ("theta_ref", float), ("theta_final", float),
-                              ("theta", float)])
+    signals = np.array(
+        list(zip(t, *u.T, strict=True)),
+        dtype=[("time", float), ("theta_ref", float), ("theta_final", float), ("theta", float)],
+    )
     cases = {
         "MagLevPlant": (("tau_cmd",), ("theta", "omega", "tau_applied", "tau_dist"), None, None),
         "LpvController": (("theta_ref", "theta_final", "theta"), ("tau_cmd", "rho"), u, signals),
@@ -157,25 +177,38 @@ def vs_simulate_fmu(fmus: Path, repeats: int, stop_s: float = STOP_S) -> dict[st
             continue
         sa, sb, sr, _, _ = paired(
             lambda p=path, i=ins, o=outs, x=uu: _slave_loop(p, i, o, {}, x, n, h),
-            lambda p=path, s=sig, o=outs: simulate_fmu(str(p), stop_time=sc.stop_time,
-                                                       step_size=h, output_interval=h, input=s,
-                                                       output=list(o)),
-            repeats)
-        out[model] = {"master_slave": _per_step(sa, sc), "fmpy_simulate_fmu": _per_step(sb, sc),
-                      "ratio_master_fmpy": sr.to_dict(), "steps": n}
-        print(f"    {model} alone: cosim.master.Slave {sa.median:6.2f} s, fmpy.simulate_fmu "
-              f"{sb.median:6.2f} s, ratio {sr.median:.3f}", flush=True)
+            lambda p=path, s=sig, o=outs: simulate_fmu(
+                str(p),
+                stop_time=sc.stop_time,
+                step_size=h,
+                output_interval=h,
+                input=s,
+                output=list(o),
+            ),
+            repeats,
+        )
+        out[model] = {
+            "master_slave": _per_step(sa, sc),
+            "fmpy_simulate_fmu": _per_step(sb, sc),
+            "ratio_master_fmpy": sr.to_dict(),
+            "steps": n,
+        }
+        print(
+            f"    {model} alone: cosim.master.Slave {sa.median:6.2f} s, fmpy.simulate_fmu "
+            f"{sb.median:6.2f} s, ratio {sr.median:.3f}",
+            flush=True,
+        )
     return out
 
 
-def vs_simulate_ssp(fmus: Path, repeats: int, stop_s: float, controller: str = "lpv"
-                    ) -> dict[str, Any]:
+def vs_simulate_ssp(
+    fmus: Path, repeats: int, stop_s: float, controller: str = "lpv"
+) -> dict[str, Any]:
     """fmpy.ssp.simulate_ssp on the exported closed loop (Jacobi) vs the master (Gauss-Seidel)."""
     try:
         from fmpy.ssp.simulation import simulate_ssp
-
-        from cosim.master import CoSimulation
-        from cosim.ssp import export_ssp
+        from maglev_lpv.cosim.master import CoSimulation
+        from maglev_lpv.cosim.ssp import export_ssp
     except ImportError as exc:
         return {"skipped": str(exc)}
     sc = ramp(stop_s)
@@ -186,17 +219,32 @@ def vs_simulate_ssp(fmus: Path, repeats: int, stop_s: float, controller: str = "
             sa, sb, sr, _, _ = paired(
                 lambda: _fmu_run(sim, sc, controller),
                 lambda: simulate_ssp(str(ssp), stop_time=sc.stop_time, step_size=sc.step),
-                repeats)
-    print(f"    closed loop {controller}: master {sa.median:6.2f} s, fmpy.ssp.simulate_ssp "
-          f"{sb.median:6.2f} s, ratio {sr.median:.3f}", flush=True)
-    return {"controller": controller, "master": _per_step(sa, sc),
-            "fmpy_simulate_ssp": _per_step(sb, sc), "ratio_master_fmpy_ssp": sr.to_dict(),
-            "stop_s": sc.stop_time, "steps": sc.n_steps}
+                repeats,
+            )
+    print(
+        f"    closed loop {controller}: master {sa.median:6.2f} s, fmpy.ssp.simulate_ssp "
+        f"{sb.median:6.2f} s, ratio {sr.median:.3f}",
+        flush=True,
+    )
+    return {
+        "controller": controller,
+        "master": _per_step(sa, sc),
+        "fmpy_simulate_ssp": _per_step(sb, sc),
+        "ratio_master_fmpy_ssp": sr.to_dict(),
+        "stop_s": sc.stop_time,
+        "steps": sc.n_steps,
+    }
 
 
 # ---- per-step split -------------------------------------------------------------------------
-GROUPS = {"master": "master", "fmi_ctypes": "FMI calls", "fmi_fmpy": "FMI calls",
-          "fmi_pythonfmu": "FMI calls", "slave": "slave code", "other": "other"}
+GROUPS = {
+    "master": "master",
+    "fmi_ctypes": "FMI calls",
+    "fmi_fmpy": "FMI calls",
+    "fmi_pythonfmu": "FMI calls",
+    "slave": "slave code",
+    "other": "other",
+}
 
 
 def _own_category(func: tuple[str, int, str]) -> str | None:
@@ -244,11 +292,15 @@ def split_profile(stats: dict) -> dict[str, float]:
     return seconds
 
 
-def profile_split(fmus: Path, controllers: tuple[str, ...], stop_s: float,
-                  unprofiled_us_per_step: dict[str, float]) -> dict[str, Any]:
+def profile_split(
+    fmus: Path,
+    controllers: tuple[str, ...],
+    stop_s: float,
+    unprofiled_us_per_step: dict[str, float],
+) -> dict[str, Any]:
     """cProfile one FMU run per controller; fractions, and µs/step scaled to the unprofiled
     time per step (the profiler itself slows Python calls down)."""
-    from cosim.master import CoSimulation
+    from maglev_lpv.cosim.master import CoSimulation
 
     sc = ramp(stop_s)
     out = {}
@@ -267,32 +319,52 @@ def profile_split(fmus: Path, controllers: tuple[str, ...], stop_s: float,
             base = unprofiled_us_per_step.get(c)
             top = sorted(st.stats.items(), key=lambda kv: -kv[1][2])[:12]  # type: ignore
             out[c] = {
-                "fractions": frac, "group_fractions": groups,
+                "fractions": frac,
+                "group_fractions": groups,
                 "us_per_step_unprofiled": base,
                 "group_us_per_step": {k: v * base for k, v in groups.items()} if base else None,
-                "profiled_s": total, "steps": sc.n_steps,
-                "top_tottime": [{"function": f"{Path(f[0]).name}:{f[1]}({f[2]})",
-                                 "tottime_s": v[2], "calls": v[1]} for f, v in top],
+                "profiled_s": total,
+                "steps": sc.n_steps,
+                "top_tottime": [
+                    {
+                        "function": f"{Path(f[0]).name}:{f[1]}({f[2]})",
+                        "tottime_s": v[2],
+                        "calls": v[1],
+                    }
+                    for f, v in top
+                ],
             }
-            print(f"    profile {c:14s} " + ", ".join(f"{k} {100 * v:.0f} %"
-                                                       for k, v in sorted(groups.items())),
-                  flush=True)
+            print(
+                f"    profile {c:14s} "
+                + ", ".join(f"{k} {100 * v:.0f} %" for k, v in sorted(groups.items())),
+                flush=True,
+            )
     return out
 
 
-def run(fmus: Path, controllers_dir: Path, quick: bool, repeats: int | None = None,
-        stop_s: float = STOP_S, inprocess_stop_s: float | None = None,
-        controllers: tuple[str, ...] = CONTROLLERS) -> dict[str, Any]:
+def run(
+    fmus: Path,
+    controllers_dir: Path,
+    quick: bool,
+    repeats: int | None = None,
+    stop_s: float = STOP_S,
+    inprocess_stop_s: float | None = None,
+    controllers: tuple[str, ...] = CONTROLLERS,
+) -> dict[str, Any]:
     """All co-simulation benchmarks."""
     r = repeats or (1 if quick else 3)
     short = inprocess_stop_s or (min(stop_s, 60.0) if quick else stop_s)
     prof_s = min(stop_s, 60.0)  # cProfile slows the run down several times
     print(f"  FMU path, {stop_s:g} s at {STEP_S * 1e3:g} ms …", flush=True)
-    out: dict[str, Any] = {"step_s": STEP_S, "stop_s": stop_s,
-                           "fmu_path": fmu_path(fmus, controllers, r, stop_s)}
+    out: dict[str, Any] = {
+        "step_s": STEP_S,
+        "stop_s": stop_s,
+        "fmu_path": fmu_path(fmus, controllers, r, stop_s),
+    }
     print(f"  FMU path vs in-process, first {short:g} s …", flush=True)
-    out["vs_inprocess"] = vs_inprocess(fmus, controllers_dir, controllers, max(1, r - 1) if
-                                       not repeats else r, short)
+    out["vs_inprocess"] = vs_inprocess(
+        fmus, controllers_dir, controllers, max(1, r - 1) if not repeats else r, short
+    )
     print("  fmpy.simulate_fmu (one FMU alone) …", flush=True)
     out["vs_simulate_fmu"] = vs_simulate_fmu(fmus, r, stop_s)
     print(f"  fmpy.ssp.simulate_ssp (closed loop, first {short:g} s) …", flush=True)
@@ -302,16 +374,23 @@ def run(fmus: Path, controllers_dir: Path, quick: bool, repeats: int | None = No
         out["vs_simulate_ssp"] = {"error": f"{type(exc).__name__}: {exc}"}
     print("  per-step split (cProfile) …", flush=True)
     base = {c: v["us_per_step"] for c, v in out["fmu_path"].items()}
-    out["split"] = profile_split(fmus, tuple(c for c in ("lpv", "hinf_pointing")
-                                             if c in controllers), prof_s, base)
+    out["split"] = profile_split(
+        fmus, tuple(c for c in ("lpv", "hinf_pointing") if c in controllers), prof_s, base
+    )
     lpv = out["fmu_path"].get("lpv")
     out["targets"] = {
-        "rtf_lpv": {"value": lpv["rtf"] if lpv else None, "target": TARGET_RTF,
-                    "met": bool(lpv and lpv["rtf"] >= TARGET_RTF)},
-        "fmu_vs_inprocess": {c: {"ratio": v["ratio_fmu_inprocess"]["median"],
-                                 "target": TARGET_FMU_VS_INPROCESS,
-                                 "met": v["ratio_fmu_inprocess"]["median"]
-                                 <= TARGET_FMU_VS_INPROCESS}
-                             for c, v in out["vs_inprocess"].items()},
+        "rtf_lpv": {
+            "value": lpv["rtf"] if lpv else None,
+            "target": TARGET_RTF,
+            "met": bool(lpv and lpv["rtf"] >= TARGET_RTF),
+        },
+        "fmu_vs_inprocess": {
+            c: {
+                "ratio": v["ratio_fmu_inprocess"]["median"],
+                "target": TARGET_FMU_VS_INPROCESS,
+                "met": v["ratio_fmu_inprocess"]["median"] <= TARGET_FMU_VS_INPROCESS,
+            }
+            for c, v in out["vs_inprocess"].items()
+        },
     }
     return out

@@ -1,10 +1,10 @@
-"""Controller data for one benchmark run: the real design (design.pipeline.run_design) into a
-temporary folder, and the FMUs built from it (fmu_src.build.build_all)."""
+"""Controller data for one benchmark run: the real design (maglev_lpv.design) into a temporary
+folder, and the FMUs built from it (maglev_lpv.build_fmus)."""
 
 from __future__ import annotations
 
-import contextlib
 import io
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,23 +23,25 @@ class ControllerData:
     log: str = ""
 
 
-def prepare(root: Path, controllers: Path | None = None, nu_deg_s: float = 0.1,
-            grid_points: int = 20) -> ControllerData:
-    """Design (unless `controllers` is given: a folder with the controller JSON files) and build
-    the FMUs under `root`. The design's progress output goes to root/design.log."""
-    from fmu_src.build import build_all
+def prepare(root: Path, controllers: Path | None = None) -> ControllerData:
+    """Design with the paper's settings (unless `controllers` is given: a folder with the
+    controller JSON files) and build the FMUs under `root`. The log goes to root/design.log."""
+    import maglev_lpv
 
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
     buf = io.StringIO()
+    handler = logging.StreamHandler(buf)
+    logger = logging.getLogger("maglev_lpv")
+    logger.addHandler(handler)
     design_s = 0.0
-    if controllers is None:
-        from design.pipeline import run_design
-
-        design_s, _ = timed(lambda: run_design(root / "design_out", nu_deg_s, grid_points,
-                                               progress=lambda m: print(m, file=buf)))
-        controllers = root / "design_out" / "controllers"
-    with contextlib.redirect_stdout(buf):
-        fmus_s, _ = timed(lambda: build_all(controllers, root / "fmus"))
+    try:
+        if controllers is None:
+            design_s, d = timed(maglev_lpv.design)
+            d.write(root / "design_out")
+            controllers = root / "design_out" / "controllers"
+        fmus_s, _ = timed(lambda: maglev_lpv.build_fmus(controllers, root / "fmus"))
+    finally:
+        logger.removeHandler(handler)
     (root / "design.log").write_text(buf.getvalue())
     return ControllerData(root, Path(controllers), root / "fmus", design_s, fmus_s, buf.getvalue())

@@ -13,8 +13,11 @@ def _t(d: dict[str, Any] | None, unit: str = "s", digits: int = 2) -> tuple[str,
         return "—", "", ""
     fmt = f"{{:.{digits}f}}"
     med = fmt.format(d["median"]) + (f" {unit}" if unit else "")
-    spread = (f"{fmt.format(d['min'])}–{fmt.format(d['max'])} ({d['spread_pct']:.0f} %)"
-              if d["n"] > 1 else "")
+    spread = (
+        f"{fmt.format(d['min'])}–{fmt.format(d['max'])} ({d['spread_pct']:.0f} %)"
+        if d["n"] > 1
+        else ""
+    )
     return med, spread, str(d["n"])
 
 
@@ -26,89 +29,204 @@ def rows(res: dict[str, Any]) -> list[Row]:
     out: list[Row] = []
     syn = res.get("synthesis") or {}
     for name, d in (syn.get("lti") or {}).items():
-        out.append(("LTI " + name, "LMI synthesize_lti (2 SDPs + check)",
-                    *_t(d["lmi_s"], "s", 3), ""))
+        out.append(
+            ("LTI " + name, "LMI synthesize_lti (2 SDPs + check)", *_t(d["lmi_s"], "s", 3), "")
+        )
         out.append(("LTI " + name, "slycot hinfsyn", *_t(d["slycot_s"], "s", 4), ""))
-        out.append(("LTI " + name, "time ratio LMI / slycot",
-                    *_t(d["time_ratio_lmi_slycot"], "", 1), ""))
-        out.append(("LTI " + name, "γ ratio LMI / slycot", f"{d['gamma_ratio_lmi_slycot']:.5f}",
-                    f"γ LMI {d['gamma_opt_lmi']:.5g}, slycot {d['gamma_slycot']:.5g}", "", ""))
+        out.append(
+            ("LTI " + name, "time ratio LMI / slycot", *_t(d["time_ratio_lmi_slycot"], "", 1), "")
+        )
+        out.append(
+            (
+                "LTI " + name,
+                "γ ratio LMI / slycot",
+                f"{d['gamma_ratio_lmi_slycot']:.5f}",
+                f"γ LMI {d['gamma_opt_lmi']:.5g}, slycot {d['gamma_slycot']:.5g}",
+                "",
+                "",
+            )
+        )
     for r in syn.get("lpv_grid") or []:
         med, spread, n = _t(r["synthesis_s"], "s", 2)
-        extra = (f"; γ_opt {r['gamma_opt']:.4g}, lower bound {r['gamma_lower_bound']:.4g}, "
-                 f"{r['iterations']} it." if r.get("gamma_opt") is not None else "")
+        extra = (
+            f"; γ_opt {r['gamma_opt']:.4g}, lower bound {r['gamma_lower_bound']:.4g}, "
+            f"{r['iterations']} it."
+            if r.get("gamma_opt") is not None
+            else ""
+        )
         parts = r.get("parts_s") or {}
         split = ", ".join(f"{k.removesuffix('_s')} {v:.2f}" for k, v in parts.items())
-        out.append((f"LPV {r['grid_points']} pts, ν {r['nu_deg_s']:g} °/s", "synthesize_lpv",
-                    med, (spread + "; " if spread else "") + split + extra
-                    + (f" ERROR {r['error']}" if r.get("error") else ""), n, ""))
+        out.append(
+            (
+                f"LPV {r['grid_points']} pts, ν {r['nu_deg_s']:g} °/s",
+                "synthesize_lpv",
+                med,
+                (spread + "; " if spread else "")
+                + split
+                + extra
+                + (f" ERROR {r['error']}" if r.get("error") else ""),
+                n,
+                "",
+            )
+        )
     pd = syn.get("paper_design")
     if pd:
         med, spread, n = _t(pd["design_plus_certificate_s"], "s", 2)
-        out.append((f"LPV paper design ({pd['grid_points']} pts, ν {pd['nu_deg_s']:g} °/s)",
-                    "design + certificate", med, spread, n,
-                    f"< {pd['target_s']:g} s {_met(pd['target_met'])}"))
+        out.append(
+            (
+                f"LPV paper design ({pd['grid_points']} pts, ν {pd['nu_deg_s']:g} °/s)",
+                "design + certificate",
+                med,
+                spread,
+                n,
+                f"< {pd['target_s']:g} s {_met(pd['target_met'])}",
+            )
+        )
         canon = pd["layer_totals_s"]["canonicalization"]
-        out.append(("  what-if", "design + certificate without cvxpy canonicalization",
-                    f"{pd['design_plus_certificate_s']['median'] - canon:.2f} s",
-                    f"canonicalization {canon:.2f} s of the total", "", ""))
+        out.append(
+            (
+                "  what-if",
+                "design + certificate without cvxpy canonicalization",
+                f"{pd['design_plus_certificate_s']['median'] - canon:.2f} s",
+                f"canonicalization {canon:.2f} s of the total",
+                "",
+                "",
+            )
+        )
         split = pd["split_s"]
         for stage in ("plants", "frozen", "synthesis", "table", "certificate"):
             tot = split.get(f"{stage}/total", 0.0)
-            parts = ", ".join(f"{layer} {split.get(f'{stage}/{layer}', 0.0):.2f}"
-                              for layer in ("build_and_other", "canonicalization", "clarabel",
-                                            "unpack", "verification"))
+            parts = ", ".join(
+                f"{layer} {split.get(f'{stage}/{layer}', 0.0):.2f}"
+                for layer in (
+                    "build_and_other",
+                    "canonicalization",
+                    "clarabel",
+                    "unpack",
+                    "verification",
+                )
+            )
             out.append(("  stage " + stage, "wall [s]; split [s]", f"{tot:.2f} s", parts, "", ""))
         lt = pd["layer_totals_s"]
-        out.append(("  all stages", "by layer [s]",
-                    f"{sum(lt[k] for k in lt if k != 'clarabel_internal'):.2f} s",
-                    ", ".join(f"{k} {v:.2f}" for k, v in lt.items()), "", ""))
-        out.append(("  dense checks (run_lpv)", "frozen norms + margins, 10× grid",
-                    *_t(pd["dense_checks_s"], "s", 2), ""))
+        out.append(
+            (
+                "  all stages",
+                "by layer [s]",
+                f"{sum(lt[k] for k in lt if k != 'clarabel_internal'):.2f} s",
+                ", ".join(f"{k} {v:.2f}" for k, v in lt.items()),
+                "",
+                "",
+            )
+        )
+        out.append(
+            (
+                "  dense checks (run_lpv)",
+                "frozen norms + margins, 10× grid",
+                *_t(pd["dense_checks_s"], "s", 2),
+                "",
+            )
+        )
     meta = res.get("meta") or {}
     if meta.get("design_s"):
-        out.append(("controller data", "design.pipeline.run_design (20 pts, ν 0.1 °/s), once",
-                    f"{meta['design_s']:.1f} s", "", "1", ""))
+        out.append(
+            (
+                "controller data",
+                "maglev_lpv.design() (20 pts, ν 0.1 °/s), once",
+                f"{meta['design_s']:.1f} s",
+                "",
+                "1",
+                "",
+            )
+        )
     if meta.get("fmus_build_s"):
-        out.append(("controller data", "fmu_src.build.build_all, once",
-                    f"{meta['fmus_build_s']:.2f} s", "", "1", ""))
+        out.append(
+            (
+                "controller data",
+                "maglev_lpv.build_fmus, once",
+                f"{meta['fmus_build_s']:.2f} s",
+                "",
+                "1",
+                "",
+            )
+        )
     cs = res.get("cosim") or {}
     for c, d in (cs.get("fmu_path") or {}).items():
         med, spread, n = _t(d, "s", 2)
         tgt = ""
         if c == "lpv":
             tgt = f"RTF ≥ 500 {_met(cs['targets']['rtf_lpv']['met'])}"
-        out.append((f"FMU path {c}", f"{d['stop_s']:g} s ramp, {d['steps']} steps", med,
-                    f"{spread}; {d['us_per_step']:.0f} µs/step; RTF {d['rtf']:.1f} "
-                    f"({d['rtf_min']:.1f}–{d['rtf_max']:.1f})", n, tgt))
+        out.append(
+            (
+                f"FMU path {c}",
+                f"{d['stop_s']:g} s ramp, {d['steps']} steps",
+                med,
+                f"{spread}; {d['us_per_step']:.0f} µs/step; RTF {d['rtf']:.1f} "
+                f"({d['rtf_min']:.1f}–{d['rtf_max']:.1f})",
+                n,
+                tgt,
+            )
+        )
     for c, d in (cs.get("vs_inprocess") or {}).items():
         med, spread, n = _t(d["ratio_fmu_inprocess"], "", 3)
-        out.append((f"FMU vs in-process {c}", f"wall ratio FMU / in-process, {d['stop_s']:g} s",
-                    med, f"{spread}; FMU {d['fmu']['median']:.2f} s, in-process "
-                    f"{d['inprocess']['median']:.2f} s ({d['inprocess']['us_per_step']:.0f} "
-                    f"µs/step); max |Δθ| {d['max_theta_difference_rad']:.2g} rad", n,
-                    f"≤ 3 {_met(d['ratio_fmu_inprocess']['median'] <= 3.0)}"))
+        out.append(
+            (
+                f"FMU vs in-process {c}",
+                f"wall ratio FMU / in-process, {d['stop_s']:g} s",
+                med,
+                f"{spread}; FMU {d['fmu']['median']:.2f} s, in-process "
+                f"{d['inprocess']['median']:.2f} s ({d['inprocess']['us_per_step']:.0f} "
+                f"µs/step); max |Δθ| {d['max_theta_difference_rad']:.2g} rad",
+                n,
+                f"≤ 3 {_met(d['ratio_fmu_inprocess']['median'] <= 3.0)}",
+            )
+        )
     for m, d in (cs.get("vs_simulate_fmu") or {}).items():
         med, spread, n = _t(d["ratio_master_fmpy"], "", 3)
-        out.append((f"{m} alone", "wall ratio cosim.master.Slave / fmpy.simulate_fmu", med,
-                    f"{spread}; Slave {d['master_slave']['median']:.2f} s, simulate_fmu "
-                    f"{d['fmpy_simulate_fmu']['median']:.2f} s, {d['steps']} steps", n, ""))
+        out.append(
+            (
+                f"{m} alone",
+                "wall ratio cosim.master.Slave / fmpy.simulate_fmu",
+                med,
+                f"{spread}; Slave {d['master_slave']['median']:.2f} s, simulate_fmu "
+                f"{d['fmpy_simulate_fmu']['median']:.2f} s, {d['steps']} steps",
+                n,
+                "",
+            )
+        )
     ssp = cs.get("vs_simulate_ssp") or {}
     if "ratio_master_fmpy_ssp" in ssp:
         med, spread, n = _t(ssp["ratio_master_fmpy_ssp"], "", 3)
-        out.append((f"closed loop {ssp['controller']}", "wall ratio master / fmpy.ssp.simulate_ssp",
-                    med, f"{spread}; master {ssp['master']['median']:.2f} s, simulate_ssp "
-                    f"{ssp['fmpy_simulate_ssp']['median']:.2f} s, {ssp['steps']} steps", n, ""))
+        out.append(
+            (
+                f"closed loop {ssp['controller']}",
+                "wall ratio master / fmpy.ssp.simulate_ssp",
+                med,
+                f"{spread}; master {ssp['master']['median']:.2f} s, simulate_ssp "
+                f"{ssp['fmpy_simulate_ssp']['median']:.2f} s, {ssp['steps']} steps",
+                n,
+                "",
+            )
+        )
     elif ssp:
         out.append(("closed loop", "fmpy.ssp.simulate_ssp", "—", str(ssp), "", ""))
     for c, d in (cs.get("split") or {}).items():
         g = d["group_fractions"]
         us = d.get("group_us_per_step") or {}
-        out.append((f"per-step split {c}", "cProfile shares (µs/step scaled)",
-                    f"{d['us_per_step_unprofiled']:.0f} µs/step" if d.get("us_per_step_unprofiled")
-                    else "—",
-                    ", ".join(f"{k} {100 * v:.0f} % ({us.get(k, 0):.0f} µs)"
-                              for k, v in sorted(g.items(), key=lambda kv: -kv[1])), "", ""))
+        out.append(
+            (
+                f"per-step split {c}",
+                "cProfile shares (µs/step scaled)",
+                f"{d['us_per_step_unprofiled']:.0f} µs/step"
+                if d.get("us_per_step_unprofiled")
+                else "—",
+                ", ".join(
+                    f"{k} {100 * v:.0f} % ({us.get(k, 0):.0f} µs)"
+                    for k, v in sorted(g.items(), key=lambda kv: -kv[1])
+                ),
+                "",
+                "",
+            )
+        )
     pj = res.get("paper") or {}
     if pj:
         med, spread, n = _t(pj["total_s"], "s", 1)
@@ -117,24 +235,45 @@ def rows(res: dict[str, Any]) -> list[Row]:
             out.append(("  paper stage", k, *_t(d, "s", 1), ""))
         ds = pj.get("design_steps_s") or {}
         if ds:
-            out.append(("  design stage split", "run_design times_s [s]",
-                        f"{ds.get('total', 0):.1f} s",
-                        ", ".join(f"{k} {v:.1f}" for k, v in ds.items() if k != "total"), "", ""))
+            out.append(
+                (
+                    "  design stage split",
+                    "run_design times_s [s]",
+                    f"{ds.get('total', 0):.1f} s",
+                    ", ".join(f"{k} {v:.1f}" for k, v in ds.items() if k != "total"),
+                    "",
+                    "",
+                )
+            )
         rs = pj.get("runs_s") or {}
         if rs:
-            out.append(("  simulation split", "per run [s]", f"{sum(rs.values()):.1f} s",
-                        ", ".join(f"{k} {v:.1f}" for k, v in rs.items()), "", ""))
+            out.append(
+                (
+                    "  simulation split",
+                    "per run [s]",
+                    f"{sum(rs.values()):.1f} s",
+                    ", ".join(f"{k} {v:.1f}" for k, v in rs.items()),
+                    "",
+                    "",
+                )
+            )
     return out
 
 
 def markdown(res: dict[str, Any]) -> str:
     """The whole table (header with machine and load)."""
     meta = res.get("meta", {})
-    head = (f"Benchmarks {meta.get('date', '')}, {meta.get('cpus', '?')} CPUs, load average "
-            f"{meta.get('load_start', '?')} → {meta.get('load_end', '?')}, "
-            f"{'quick' if meta.get('quick') else 'full'} run, {meta.get('wall_s', 0):.0f} s. "
-            "Medians over n runs; spread = (max − min)/median.")
-    lines = [head, "", "| area | quantity | median | spread / details | n | target |",
-             "|---|---|---|---|---|---|"]
+    head = (
+        f"Benchmarks {meta.get('date', '')}, {meta.get('cpus', '?')} CPUs, load average "
+        f"{meta.get('load_start', '?')} → {meta.get('load_end', '?')}, "
+        f"{'quick' if meta.get('quick') else 'full'} run, {meta.get('wall_s', 0):.0f} s. "
+        "Medians over n runs; spread = (max − min)/median."
+    )
+    lines = [
+        head,
+        "",
+        "| area | quantity | median | spread / details | n | target |",
+        "|---|---|---|---|---|---|",
+    ]
     lines += ["| " + " | ".join(c.removeprefix("; ") for c in r) + " |" for r in rows(res)]
     return "\n".join(lines) + "\n"

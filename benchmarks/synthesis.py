@@ -24,8 +24,7 @@ import numpy as np
 
 from benchmarks.timing import Stat, paired, timed
 
-PAPER_GRID, PAPER_NU_DEG_S = 20, 0.1
-TARGET_DESIGN_S = 5.0  # issue 7: the paper's 20-point design, certificate included
+TARGET_DESIGN_S = 5.0  # the paper's 20-point design, certificate included
 LAYERS = ("canonicalization", "clarabel", "unpack", "verification")
 
 
@@ -40,8 +39,7 @@ class Instrument:
         self.stage = "other"
         self._saved: list[tuple[Any, str, Any]] = []
 
-    def _wrap(self, owner: Any, name: str, layer: str | None = None,
-              stage: Any = None) -> None:
+    def _wrap(self, owner: Any, name: str, layer: str | None = None, stage: Any = None) -> None:
         """Wrap owner.name: time it into `layer`, or (stage: callable of the call's args giving
         a stage name) run it inside that stage."""
         if not hasattr(owner, name):
@@ -72,21 +70,20 @@ class Instrument:
     def __enter__(self) -> Instrument:
         import cvxpy
         from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import CLARABEL
-
-        import design.certificate
-        import design.hinf
-        import design.lmi
-        import design.lpv
+        from maglev_lpv.design import certificate, hinf, lmi, lpv
 
         self._wrap(cvxpy.Problem, "get_problem_data", "canonicalization")
         self._wrap(cvxpy.Problem, "unpack_results", "unpack")
         self._wrap(CLARABEL, "solve_via_data", "clarabel")
-        self._wrap(design.lmi, "check_lmis", "verification")
-        self._wrap(design.certificate, "_check_brl", "verification")
-        self._wrap(design.lpv, "solve_lmis",
-                   stage=lambda plants, *a, **k: "frozen" if len(plants) == 1 else "synthesis")
-        self._wrap(design.lpv, "certify", stage=lambda *a, **k: "certificate")
-        self._wrap(design.hinf, "solve_lmis", stage=lambda *a, **k: "lti")
+        self._wrap(lmi, "check_lmis", "verification")
+        self._wrap(certificate, "_check_brl", "verification")
+        self._wrap(
+            lpv,
+            "solve_lmis",
+            stage=lambda plants, *a, **k: "frozen" if len(plants) == 1 else "synthesis",
+        )
+        self._wrap(lpv, "certify", stage=lambda *a, **k: "certificate")
+        self._wrap(hinf, "solve_lmis", stage=lambda *a, **k: "lti")
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -97,37 +94,42 @@ class Instrument:
 
 def lti(repeats: int) -> dict[str, Any]:
     """synthesize_lti (two SDPs + verification) vs slycot_hinfsyn at both LTI design points."""
-    from design.hinf import slycot_hinfsyn, synthesize_lti
-    from design.plant import NOMINAL_PLANT
-    from design.weights import paper_weights
+    from maglev_lpv.design.hinf import slycot_hinfsyn, synthesize_lti
+    from maglev_lpv.design.plant import NOMINAL_PLANT
+    from maglev_lpv.design.weights import paper_weights
 
     w = paper_weights()
     out = {}
     for name, point in (("pointing", w.pointing), ("slewing", w.slewing)):
         synthesize_lti(NOMINAL_PLANT, point, name)  # warm-up (imports, cvxpy caches)
         slycot_hinfsyn(NOMINAL_PLANT, point)
-        sa, sb, sr, d, (g_ref, _k) = paired(lambda p=point, n=name: synthesize_lti(NOMINAL_PLANT,
-                                                                                   p, n),
-                                            lambda p=point: slycot_hinfsyn(NOMINAL_PLANT, p),
-                                            repeats)
+        sa, sb, sr, d, (g_ref, _k) = paired(
+            lambda p=point, n=name: synthesize_lti(NOMINAL_PLANT, p, n),
+            lambda p=point: slycot_hinfsyn(NOMINAL_PLANT, p),
+            repeats,
+        )
         out[name] = {
-            "lmi_s": sa.to_dict(), "slycot_s": sb.to_dict(), "time_ratio_lmi_slycot": sr.to_dict(),
-            "gamma_opt_lmi": d.gamma_opt, "gamma_slycot": g_ref,
+            "lmi_s": sa.to_dict(),
+            "slycot_s": sb.to_dict(),
+            "time_ratio_lmi_slycot": sr.to_dict(),
+            "gamma_opt_lmi": d.gamma_opt,
+            "gamma_slycot": g_ref,
             "gamma_ratio_lmi_slycot": d.gamma_opt / g_ref,
         }
     return out
 
 
 def _lpv_once(grid: int, nu_deg_s: float) -> Any:
-    from design.lpv import synthesize_lpv
-    from design.plant import NOMINAL_PLANT
-    from design.weights import DEG, paper_weights
+    from maglev_lpv.design.lpv import synthesize_lpv
+    from maglev_lpv.design.plant import NOMINAL_PLANT
+    from maglev_lpv.design.weights import DEG, paper_weights
 
     return synthesize_lpv(NOMINAL_PLANT, paper_weights(), grid, nu_deg_s * DEG)
 
 
-def lpv_grid(grids: tuple[int, ...], nus: tuple[float, ...], repeats: int,
-             caps: dict[int, int]) -> list[dict[str, Any]]:
+def lpv_grid(
+    grids: tuple[int, ...], nus: tuple[float, ...], repeats: int, caps: dict[int, int]
+) -> list[dict[str, Any]]:
     """synthesize_lpv wall time per (grid, ν): median over min(repeats, caps[grid]) runs."""
     rows = []
     for nu in nus:
@@ -143,25 +145,40 @@ def lpv_grid(grids: tuple[int, ...], nus: tuple[float, ...], repeats: int,
                         parts[k].add(v)
             except Exception as exc:  # a failed synthesis is a result too
                 error = f"{type(exc).__name__}: {exc}"
-            row = {"grid_points": grid, "nu_deg_s": nu, "synthesis_s": total.to_dict(),
-                   "parts_s": {k: s.median for k, s in parts.items()}, "error": error}
+            row = {
+                "grid_points": grid,
+                "nu_deg_s": nu,
+                "synthesis_s": total.to_dict(),
+                "parts_s": {k: s.median for k, s in parts.items()},
+                "error": error,
+            }
             if d is not None:
-                row.update(gamma_opt=d.gamma_opt, gamma=d.gamma,
-                           gamma_lower_bound=d.gamma_lower_bound,
-                           iterations=d.solution.info.get("solver_iterations"))
+                row.update(
+                    gamma_opt=d.gamma_opt,
+                    gamma=d.gamma,
+                    gamma_lower_bound=d.gamma_lower_bound,
+                    iterations=d.solution.info.get("solver_iterations"),
+                )
             rows.append(row)
-            print(f"    LPV grid {grid:3d}, ν = {nu:g} °/s: {total.median:7.2f} s "
-                  f"(n = {total.n})" + (f"  [{error}]" if error else ""), flush=True)
+            print(
+                f"    LPV grid {grid:3d}, ν = {nu:g} °/s: {total.median:7.2f} s "
+                f"(n = {total.n})" + (f"  [{error}]" if error else ""),
+                flush=True,
+            )
     return rows
 
 
-def paper_design_split(repeats: int, grid: int = PAPER_GRID,
-                       nu_deg_s: float = PAPER_NU_DEG_S) -> dict[str, Any]:
+def paper_design_split(
+    repeats: int, grid: int | None = None, nu_deg_s: float | None = None
+) -> dict[str, Any]:
     """The paper's design + certificate, instrumented: stage × layer medians and the target."""
-    from design.lpv import DENSE_FACTOR, certify_design, frozen_norms, lpv_margins
-    from design.plant import NOMINAL_PLANT
-    from design.weights import paper_weights
+    from maglev_lpv.design.lpv import certify_design, frozen_norms, lpv_margins
+    from maglev_lpv.design.plant import NOMINAL_PLANT
+    from maglev_lpv.design.settings import PAPER_DESIGN
+    from maglev_lpv.design.weights import paper_weights
 
+    grid = PAPER_DESIGN.grid_points if grid is None else grid
+    nu_deg_s = PAPER_DESIGN.nu_deg_s if nu_deg_s is None else nu_deg_s
     w = paper_weights()
     per: dict[str, Stat] = defaultdict(Stat)
     total, dense, cert_gamma = Stat(), Stat(), None
@@ -174,9 +191,13 @@ def paper_design_split(repeats: int, grid: int = PAPER_GRID,
             t2 = time.perf_counter()
         cert_gamma = cert.gamma
         total.add(t2 - t0)
-        stage_wall = {"plants": d.times.get("build_s", 0.0), "frozen": d.times.get("frozen_s", 0.0),
-                      "synthesis": d.times.get("synthesis_s", 0.0),
-                      "table": d.times.get("table_s", 0.0), "certificate": t2 - t1}
+        stage_wall = {
+            "plants": d.times.get("build_s", 0.0),
+            "frozen": d.times.get("frozen_s", 0.0),
+            "synthesis": d.times.get("synthesis_s", 0.0),
+            "table": d.times.get("table_s", 0.0),
+            "certificate": t2 - t1,
+        }
         for stage, wall in stage_wall.items():
             layers = ins.times.get(stage, {})
             per[f"{stage}/total"].add(wall)
@@ -186,25 +207,40 @@ def paper_design_split(repeats: int, grid: int = PAPER_GRID,
                 measured += layers.get(layer, 0.0)
             per[f"{stage}/clarabel_internal"].add(layers.get("clarabel_internal", 0.0))
             per[f"{stage}/build_and_other"].add(max(0.0, wall - measured))
-        rho = np.linspace(w.rho_p, w.rho_a, DENSE_FACTOR * grid)
-        dt, _ = timed(lambda r=rho, dd=d: (frozen_norms(NOMINAL_PLANT, w, dd.table, r),
-                                           lpv_margins(NOMINAL_PLANT, dd.table, r)))
+        rho = np.linspace(w.rho_p, w.rho_a, PAPER_DESIGN.dense_factor * grid)
+        dt, _ = timed(
+            lambda r=rho, dd=d: (
+                frozen_norms(NOMINAL_PLANT, w, dd.table, r),
+                lpv_margins(NOMINAL_PLANT, dd.table, r),
+            )
+        )
         dense.add(dt)
     split = {k: s.median for k, s in per.items()}
-    layer_totals = {layer: sum(v for k, v in split.items() if k.endswith("/" + layer))
-                    for layer in (*LAYERS, "clarabel_internal", "build_and_other")}
+    layer_totals = {
+        layer: sum(v for k, v in split.items() if k.endswith("/" + layer))
+        for layer in (*LAYERS, "clarabel_internal", "build_and_other")
+    }
     return {
-        "grid_points": grid, "nu_deg_s": nu_deg_s,
+        "grid_points": grid,
+        "nu_deg_s": nu_deg_s,
         "design_plus_certificate_s": total.to_dict(),
-        "target_s": TARGET_DESIGN_S, "target_met": total.median < TARGET_DESIGN_S,
-        "split_s": split, "layer_totals_s": layer_totals,
-        "dense_checks_s": dense.to_dict(), "certificate_gamma": cert_gamma,
-        "gamma": d.gamma, "gamma_opt": d.gamma_opt,
+        "target_s": TARGET_DESIGN_S,
+        "target_met": total.median < TARGET_DESIGN_S,
+        "split_s": split,
+        "layer_totals_s": layer_totals,
+        "dense_checks_s": dense.to_dict(),
+        "certificate_gamma": cert_gamma,
+        "gamma": d.gamma,
+        "gamma_opt": d.gamma_opt,
     }
 
 
-def run(quick: bool, grids: tuple[int, ...] = (5, 10, 20, 40, 80),
-        nus: tuple[float, ...] = (0.1, 1.0), repeats: int | None = None) -> dict[str, Any]:
+def run(
+    quick: bool,
+    grids: tuple[int, ...] = (5, 10, 20, 40, 80),
+    nus: tuple[float, ...] = (0.1, 1.0),
+    repeats: int | None = None,
+) -> dict[str, Any]:
     """All synthesis benchmarks; `repeats` overrides the default repeat counts."""
     r = repeats or (2 if quick else 5)
     rl = repeats or (1 if quick else 3)
@@ -215,6 +251,10 @@ def run(quick: bool, grids: tuple[int, ...] = (5, 10, 20, 40, 80),
     _lpv_once(min(grids), nus[0])  # warm-up
     out["lpv_grid"] = lpv_grid(grids, nus, rl, caps)
     print("  paper design + certificate, instrumented …", flush=True)
-    out["paper_design"] = paper_design_split(rl, grid=PAPER_GRID if PAPER_GRID in grids
-                                             else max(grids))
+    from maglev_lpv.design.settings import PAPER_DESIGN
+
+    paper_grid = PAPER_DESIGN.grid_points
+    out["paper_design"] = paper_design_split(
+        rl, grid=paper_grid if paper_grid in grids else max(grids)
+    )
     return out

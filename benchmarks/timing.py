@@ -38,8 +38,14 @@ class Stat:
         """median, min, max, n, spread = (max − min)/median [%] and the raw values."""
         med = self.median
         spread = 100.0 * (self.hi - self.lo) / med if self.n > 1 and med else 0.0
-        return {"median": med, "min": self.lo, "max": self.hi, "n": self.n,
-                "spread_pct": spread, "values": list(self.values)}
+        return {
+            "median": med,
+            "min": self.lo,
+            "max": self.hi,
+            "n": self.n,
+            "spread_pct": spread,
+            "values": list(self.values),
+        }
 
 
 def timed(fn: Callable[[], Any]) -> tuple[float, Any]:
@@ -58,8 +64,9 @@ def repeat(fn: Callable[[], Any], n: int) -> tuple[Stat, Any]:
     return stat, result
 
 
-def paired(fa: Callable[[], Any], fb: Callable[[], Any], n: int
-           ) -> tuple[Stat, Stat, Stat, Any, Any]:
+def paired(
+    fa: Callable[[], Any], fb: Callable[[], Any], n: int
+) -> tuple[Stat, Stat, Stat, Any, Any]:
     """Time fa and fb alternately n times (order swapped every repeat, so a slow spell of the
     machine hits both); (Stat a, Stat b, Stat of the per-repeat ratios a/b, last results)."""
     sa, sb, sr = Stat(), Stat(), Stat()

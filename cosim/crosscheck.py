@@ -20,17 +20,18 @@ step's input still set, so at t_k+1 it is sat(tau_cmd(t_k)).
 from __future__ import annotations
 
 import shutil
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 import numpy as np
 from fmpy import platform, read_model_description
 from fmpy.util import write_csv
 
-from cosim.master import PLANT_FMU, REFERENCE_FMU, CoSimulation, Slave
-from cosim.run import run_scenario
-from cosim.scenario import CONTROLLER_FMUS, SCENARIO_DIR, Scenario, load_scenario
-from cosim.trajectory import Trajectory
+from ..interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
+from ..metadata import package_version
+from .master import CoSimulation, Slave
+from .run import run_scenario
+from .scenario import SCENARIO_DIR, Scenario, load_scenario
+from .trajectory import Trajectory
 
 TOOL = "maglev-lpv"
 DEFAULT_SCENARIO = SCENARIO_DIR / "paper_ramp_nominal.toml"
@@ -52,24 +53,18 @@ Compare with fmpy's cross-check band (fmpy.util.validate_result): the exporter's
 """
 
 
-def tool_version() -> str:
-    """The version of the maglev-lpv package (the exporting tool's version)."""
-    try:
-        return version(TOOL)
-    except PackageNotFoundError:  # running from a source tree that is not installed
-        return "0.0.0"
-
-
 def model_dir(out: Path, model: str) -> Path:
     """<out>/fmus/2.0/cs/<platform>/maglev-lpv/<version>/<model>."""
-    return Path(out) / "fmus" / "2.0" / "cs" / platform / TOOL / tool_version() / model
+    return Path(out) / "fmus" / "2.0" / "cs" / platform / TOOL / package_version() / model
 
 
 def closed_loop_inputs(trajectory: Trajectory, scenario: Scenario) -> dict[str, dict]:
     """Inputs at the communication points for each model from a closed-loop trajectory."""
-    controller = {"theta_ref": trajectory.theta_ref,
-                  "theta_final": np.full_like(trajectory.time, scenario.reference.final),
-                  "theta": trajectory.theta}
+    controller = {
+        "theta_ref": trajectory.theta_ref,
+        "theta_final": np.full_like(trajectory.time, scenario.reference.final),
+        "theta": trajectory.theta,
+    }
     return {PLANT_FMU: {"tau_cmd": trajectory.tau_cmd}, "controller": controller}
 
 
@@ -108,27 +103,41 @@ def replay(path: Path, inputs: dict[str, np.ndarray], h: float) -> np.ndarray:
     return np.array(rows, dtype=dtype)
 
 
-def _write_model(out: Path, fmu: Path, inputs: dict[str, np.ndarray], scenario: Scenario,
-                 description: str) -> Path:
+def _write_model(
+    out: Path, fmu: Path, inputs: dict[str, np.ndarray], scenario: Scenario, description: str
+) -> Path:
     folder = model_dir(out, fmu.stem)
     folder.mkdir(parents=True, exist_ok=True)
     model = fmu.stem
     shutil.copy2(fmu, folder / f"{model}.fmu")
     t = np.arange(scenario.n_steps + 1) * scenario.step
     if inputs:
-        data = np.array(list(zip(t, *inputs.values(), strict=True)),
-                        dtype=[("time", float), *((k, float) for k in inputs)])
+        data = np.array(
+            list(zip(t, *inputs.values(), strict=True)),
+            dtype=[("time", float), *((k, float) for k in inputs)],
+        )
         write_csv(folder / f"{model}_in.csv", data)
     ref = replay(fmu, inputs or {"time": t}, scenario.step)
     write_csv(folder / f"{model}_ref.csv", ref)
     (folder / f"{model}_ref.opt").write_text(
         f"StartTime,0.0\nStopTime,{scenario.stop_time!r}\nStepSize,{scenario.step!r}\n"
-        f"RelTol,{REL_TOL!r}\n")
-    (folder / "ReadMe.txt").write_text(README.format(
-        model=model, tool=TOOL, version=tool_version(), description=description,
-        start=0.0, stop=scenario.stop_time, step=scenario.step,
-        inputs=", ".join(inputs) or "none", outputs=", ".join(ref.dtype.names[1:]),
-        scenario=scenario.name, scenario_description=scenario.description))
+        f"RelTol,{REL_TOL!r}\n"
+    )
+    (folder / "ReadMe.txt").write_text(
+        README.format(
+            model=model,
+            tool=TOOL,
+            version=package_version(),
+            description=description,
+            start=0.0,
+            stop=scenario.stop_time,
+            step=scenario.step,
+            inputs=", ".join(inputs) or "none",
+            outputs=", ".join(ref.dtype.names[1:]),
+            scenario=scenario.name,
+            scenario_description=scenario.description,
+        )
+    )
     return folder
 
 
@@ -140,8 +149,9 @@ def export_crosscheck(fmus: Path, out: Path, scenario_file: Path = DEFAULT_SCENA
     """
     scenario = load_scenario(scenario_file)
     fmus = Path(fmus)
-    controllers = [c for c in scenario.controllers
-                   if (fmus / f"{CONTROLLER_FMUS[c]}.fmu").is_file()]
+    controllers = [
+        c for c in scenario.controllers if (fmus / f"{CONTROLLER_FMUS[c]}.fmu").is_file()
+    ]
     if not controllers or not (fmus / f"{PLANT_FMU}.fmu").is_file():
         raise FileNotFoundError(f"no plant or controller FMU of {scenario.name} in {fmus}")
     with CoSimulation(fmus) as sim:
@@ -150,12 +160,15 @@ def export_crosscheck(fmus: Path, out: Path, scenario_file: Path = DEFAULT_SCENA
     for c in controllers:
         fmu = fmus / f"{CONTROLLER_FMUS[c]}.fmu"
         inputs = closed_loop_inputs(runs[c].trajectory, scenario)["controller"]
-        folders.append(_write_model(out, fmu, inputs, scenario,
-                                    read_model_description(str(fmu)).description))
-    for model, inputs in ((PLANT_FMU, closed_loop_inputs(runs[controllers[0]].trajectory,
-                                                         scenario)[PLANT_FMU]),
-                          (REFERENCE_FMU, {})):
+        folders.append(
+            _write_model(out, fmu, inputs, scenario, read_model_description(str(fmu)).description)
+        )
+    for model, inputs in (
+        (PLANT_FMU, closed_loop_inputs(runs[controllers[0]].trajectory, scenario)[PLANT_FMU]),
+        (REFERENCE_FMU, {}),
+    ):
         fmu = fmus / f"{model}.fmu"
-        folders.append(_write_model(out, fmu, inputs, scenario,
-                                    read_model_description(str(fmu)).description))
+        folders.append(
+            _write_model(out, fmu, inputs, scenario, read_model_description(str(fmu)).description)
+        )
     return folders

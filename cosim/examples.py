@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import tf2ss
 
-from design.artifacts import ControllerTable
+from ..design.artifacts import ControllerTable
 
 
 def lead_lag_pi(J: float, wc: float) -> tuple[np.ndarray, ...]:
@@ -27,8 +27,14 @@ def lead_lag_table(J: float = 0.006, wc: float = 0.2, name: str = "lead_lag") ->
     return ControllerTable(name, 1.0, [0.0], [A], [B], [C], [D])
 
 
-def scheduled_table(J: float = 0.006, wc_pointing: float = 0.2, wc_slewing: float = 0.1,
-                    points: int = 5, rho_max: float = np.pi, name: str = "lpv") -> ControllerTable:
+def scheduled_table(
+    J: float = 0.006,
+    wc_pointing: float = 0.2,
+    wc_slewing: float = 0.1,
+    points: int = 5,
+    rho_max: float = np.pi,
+    name: str = "lpv",
+) -> ControllerTable:
     """A ρ-scheduled table: lead_lag_pi with wc going linearly from wc_pointing at ρ = 0 to
     wc_slewing at ρ = rho_max [rad]."""
     rho = np.linspace(0.0, rho_max, points)

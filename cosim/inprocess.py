@@ -20,10 +20,10 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from cosim.scenario import Scenario
-from cosim.trajectory import Trajectory
-from design.artifacts import ControllerTable
-from design.plant import MagLevPlant
+from ..design.artifacts import ControllerTable
+from ..design.plant import MagLevPlant
+from .scenario import Scenario
+from .trajectory import Trajectory
 
 
 def scheduling(theta: float, theta_final: float) -> float:
@@ -93,8 +93,15 @@ class SwitchedController:
     the minimum-norm x with C x + D e = τ of the previous sample (bumpless) or zero. ρ unclipped.
     """
 
-    def __init__(self, slewing: ControllerTable, pointing: ControllerTable, h: float,
-                 rho_switch: float, rho_hysteresis: float, bumpless: bool = True) -> None:
+    def __init__(
+        self,
+        slewing: ControllerTable,
+        pointing: ControllerTable,
+        h: float,
+        rho_switch: float,
+        rho_hysteresis: float,
+        bumpless: bool = True,
+    ) -> None:
         self.laws = (SampledController(slewing, h), SampledController(pointing, h))
         self.rho_switch, self.rho_hysteresis, self.bumpless = rho_switch, rho_hysteresis, bumpless
         self.mode: int | None = None  # 0 slewing, 1 pointing; None before the first sample
@@ -128,8 +135,9 @@ class SwitchedController:
         return self.tau, rho
 
 
-def plant_step(plant: MagLevPlant, theta: float, omega: float, tau: float,
-               h: float) -> tuple[float, float]:
+def plant_step(
+    plant: MagLevPlant, theta: float, omega: float, tau: float, h: float
+) -> tuple[float, float]:
     """Integrate the plant over one step h [s] with the applied torque τ [N·m] held constant."""
 
     def rhs(_t: float, y: np.ndarray) -> list[float]:
@@ -159,14 +167,23 @@ def simulate_inprocess(scenario: Scenario, law: ControlLaw) -> Trajectory:
     return tr
 
 
-def control_law(controller: str, tables: dict[str, ControllerTable], h: float,
-                switching: dict[str, float | bool] | None = None) -> ControlLaw:
+def control_law(
+    controller: str,
+    tables: dict[str, ControllerTable],
+    h: float,
+    switching: dict[str, float | bool] | None = None,
+) -> ControlLaw:
     """The in-process law of a scenario controller name ("lpv", "hinf_pointing", "hinf_slewing",
     "switching") from the tables by name; `switching`: rho_switch, rho_hysteresis [rad] and
     bumpless of the switching baseline (required for "switching")."""
     if controller != "switching":
         return SampledController(tables[controller], h)
     s = switching or {}
-    return SwitchedController(tables["hinf_slewing"], tables["hinf_pointing"], h,
-                              float(s["rho_switch"]), float(s["rho_hysteresis"]),
-                              bool(s.get("bumpless", True)))
+    return SwitchedController(
+        tables["hinf_slewing"],
+        tables["hinf_pointing"],
+        h,
+        float(s["rho_switch"]),
+        float(s["rho_hysteresis"]),
+        bool(s.get("bumpless", True)),
+    )

@@ -12,16 +12,16 @@ connections transfer. The plant therefore holds the controller's output at t_k,
 C x_k + D e_k−1, computed from the sample at t_k−1: one communication step (h) more delay on the
 whole controller output than the master. Other importers that step every FMU with the previous
 outputs behave the same way (fmpy.ssp; expected of Simulink's FMU blocks, docs/simulink.md).
-ecos has no Gauss-Seidel option, so run_jacobi runs the same FMUs through fmpy
-(cosim.master.Slave) in the Jacobi order and the importers are compared with that run.
+ecos has no Gauss-Seidel option, so the master runs the same FMUs through fmpy in the Jacobi order
+(CoSimulation.run(..., order="jacobi")) and the importers are compared with that run.
 
 Rows of a Jacobi trajectory: row k holds what every importer sees at the communication point
 t_k = k·h: θ_ref, θ, ω, τ_dist at t_k, the controller outputs at t_k (τ_cmd, held by the plant on
 [t_k, t_k+1), and ρ, the ρ sampled at t_k−1) and τ_applied = sat(τ_cmd).
 
-The ecos runs happen in a child process (`python -m cosim.interop SPEC.json OUT.csv`): the
-pythonfmu FMUs of one process share one Python interpreter, and a fresh process keeps the
-importers apart.
+The ecos runs happen in a child process
+(`python -m maglev_lpv.cosim.interop SPEC.json OUT.csv`): the pythonfmu FMUs of one process
+share one Python interpreter, and a fresh process keeps the importers apart.
 """
 
 from __future__ import annotations
@@ -35,10 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.master import PLANT_FMU, REFERENCE_FMU, CoSimulation
-from cosim.run import reference_parameters
-from cosim.scenario import CONTROLLER_FMUS, Scenario
-from cosim.trajectory import COLUMNS, Trajectory
+from ..interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
+from .scenario import Scenario
+from .trajectory import COLUMNS, Trajectory
 
 REFERENCE, CONTROLLER, PLANT = "reference", "controller", "plant"
 SSP_COMPONENTS = (REFERENCE, CONTROLLER, PLANT)
@@ -72,44 +71,16 @@ def component_models(controller: str) -> dict[str, str]:
 def scenario_parameters(scenario: Scenario, controller: str) -> dict[str, dict[str, float | bool]]:
     """Component name → {FMU parameter: value [SI]} for `controller` in `scenario`."""
     return {
-        REFERENCE: reference_parameters(scenario.reference),
+        REFERENCE: scenario.reference.fmu_parameters(),
         CONTROLLER: dict(scenario.controller_parameters.get(controller, {})),
         PLANT: scenario.plant_parameters(),
     }
 
 
-def run_jacobi(sim: CoSimulation, scenario: Scenario, controller: str) -> Trajectory:
-    """The closed loop of `controller` through fmpy in the Jacobi order (see the module doc).
-
-    Initialization as in cosim.master (reference and plant, then the controller with its inputs);
-    rows k = 0..N as in the module docstring.
-    """
-    params = scenario_parameters(scenario, controller)
-    ref, ctrl, plant = (sim.slave(m) for m in component_models(controller).values())
-    ref.initialize(params[REFERENCE])
-    plant.initialize(params[PLANT])
-    ctrl.initialize(params[CONTROLLER], (ref.y[0], ref.y[1], plant.y[0]))
-    n, h = scenario.n_steps, scenario.step
-    rows = np.empty((n + 1, len(COLUMNS)))
-    ry, cu, cy, pu, py = ref.y, ctrl.u, ctrl.y, plant.u, plant.y
-    for k in range(n + 1):
-        t = k * h
-        cu[0], cu[1], cu[2] = ry[0], ry[1], py[0]
-        pu[0] = cy[0]
-        ctrl.set()
-        plant.set()
-        plant.get()  # τ_applied = sat(τ_cmd) follows the new input (direct feedthrough)
-        rows[k] = t, ry[0], py[0], py[1], pu[0], py[2], py[3], cy[1]
-        if k < n:
-            ctrl.step(t, h)
-            plant.step(t, h)
-            ref.step(t, h)
-    return Trajectory(*rows.T.copy())
-
-
 # ---- ecos ---------------------------------------------------------------------------------------
-def ecos_spec(scenario: Scenario, controller: str, fmus: Path | None = None,
-              ssp: Path | None = None) -> dict:
+def ecos_spec(
+    scenario: Scenario, controller: str, fmus: Path | None = None, ssp: Path | None = None
+) -> dict:
     """Job for the ecos child process: from the FMUs in `fmus` (an ecos structure with the
     connections and a parameter set built here) or from an SSP archive (its own connections and
     parameter set, named after the scenario)."""
@@ -118,11 +89,14 @@ def ecos_spec(scenario: Scenario, controller: str, fmus: Path | None = None,
     spec = {"step": scenario.step, "n_steps": scenario.n_steps, "parameter_set": scenario.name}
     if ssp is not None:
         return {**spec, "ssp": str(Path(ssp).resolve())}
-    models = {c: str((Path(fmus) / f"{m}.fmu").resolve())
-              for c, m in component_models(controller).items()}
-    values = {f"{c}::{name}": value
-              for c, p in scenario_parameters(scenario, controller).items()
-              for name, value in p.items()}
+    models = {
+        c: str((Path(fmus) / f"{m}.fmu").resolve()) for c, m in component_models(controller).items()
+    }
+    values = {
+        f"{c}::{name}": value
+        for c, p in scenario_parameters(scenario, controller).items()
+        for name, value in p.items()
+    }
     return {**spec, "models": models, "connections": CONNECTIONS, "parameters": values}
 
 
@@ -159,9 +133,12 @@ def run_ecos(spec: dict, timeout: float = 600.0) -> Trajectory:
     with tempfile.TemporaryDirectory(prefix="maglev_ecos_") as tmp:
         job, out = Path(tmp) / "spec.json", Path(tmp) / "ecos.csv"
         job.write_text(json.dumps(spec))
-        run = subprocess.run([sys.executable, "-m", "cosim.interop", str(job), str(out)],
-                             capture_output=True, text=True, timeout=timeout,
-                             cwd=Path(__file__).resolve().parent.parent)
+        run = subprocess.run(
+            [sys.executable, "-m", __name__, str(job), str(out)],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
         if run.returncode != 0 or not out.is_file():
             raise RuntimeError(f"ecos child failed ({run.returncode}):\n{run.stderr[-3000:]}")
         return Trajectory.read_csv(out)
@@ -206,22 +183,25 @@ def compare(result: Trajectory, reference: Trajectory) -> dict[str, SignalAgreem
 
     h = reference.time[1] - reference.time[0]
     rows = np.rint((result.time - reference.time[0]) / h).astype(int)
-    if (rows.min() < 0 or rows.max() >= len(reference.time)
-            or np.max(np.abs(reference.time[rows] - result.time)) > 1e-6 * h):
+    if (
+        rows.min() < 0
+        or rows.max() >= len(reference.time)
+        or np.max(np.abs(reference.time[rows] - result.time)) > 1e-6 * h
+    ):
         raise ValueError("the result's times are not communication points of the reference")
     out = {}
     for name in SIGNALS:
         y, y_ref = getattr(result, name), getattr(reference, name)
-        *_, outliers = validate_signal(t=result.time, y=y, t_ref=reference.time.copy(),
-                                       y_ref=y_ref)
-        out[name] = SignalAgreement(float(np.max(np.abs(y - y_ref[rows]))),
-                                    float(np.mean(outliers)))
+        *_, outliers = validate_signal(t=result.time, y=y, t_ref=reference.time.copy(), y_ref=y_ref)
+        out[name] = SignalAgreement(
+            float(np.max(np.abs(y - y_ref[rows]))), float(np.mean(outliers))
+        )
     return out
 
 
 def _main(argv: list[str]) -> int:
     if len(argv) != 2:
-        print("usage: python -m cosim.interop SPEC.json OUT.csv", file=sys.stderr)
+        print(f"usage: python -m {__spec__.name} SPEC.json OUT.csv", file=sys.stderr)
         return 2
     _ecos_child(json.loads(Path(argv[0]).read_text()), Path(argv[1]))
     return 0

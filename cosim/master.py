@@ -33,19 +33,21 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2True, fmi2ValueReference
 
-from cosim.trajectory import Trajectory
+from ..errors import FmuError
+from ..interface import (
+    CONTROLLER_FMUS,
+    CONTROLLER_INPUTS,
+    CONTROLLER_OUTPUTS,
+    PLANT_FMU,
+    PLANT_INPUTS,
+    PLANT_OUTPUTS,
+    REFERENCE_FMU,
+    REFERENCE_OUTPUTS,
+)
+from .scenario import Scenario
+from .trajectory import COLUMNS, Trajectory
 
-PLANT_FMU = "MagLevPlant"
-REFERENCE_FMU = "SlewReference"
-CONTROLLER_INPUTS = ("theta_ref", "theta_final", "theta")
-CONTROLLER_OUTPUTS = ("tau_cmd", "rho")
-PLANT_INPUTS = ("tau_cmd",)
-PLANT_OUTPUTS = ("theta", "omega", "tau_applied", "tau_dist")
-REFERENCE_OUTPUTS = ("theta_ref", "theta_final")
-
-
-class FmuError(RuntimeError):
-    """An FMU is missing or does not have the variables the master needs."""
+ORDERS = ("gauss-seidel", "jacobi")
 
 
 def parameter_starts(path: Path) -> dict[str, float | bool]:
@@ -100,8 +102,9 @@ class Slave:
             raise FmuError(f"{self.path}: no Real {causality} {name!r}; {causality}s: {have}")
         return v.valueReference
 
-    def initialize(self, parameters: dict[str, float | int | bool | str],
-                   inputs: Sequence[float] = ()) -> None:
+    def initialize(
+        self, parameters: dict[str, float | int | bool | str], inputs: Sequence[float] = ()
+    ) -> None:
         """(Reset if used before,) set parameters, initialize at t = 0 with `inputs` (in the
         order of `u`, if given) and read the outputs."""
         for name in parameters:
@@ -144,8 +147,10 @@ class Slave:
         try:
             self.fmu.fmi2DoStep(self.fmu.component, t, h, fmi2True)
         except FMICallException as e:
-            raise FmuError(f"{self.name}: doStep(t = {t:g} s, h = {h:g} s) failed: {e} "
-                           "(the FMU's log message is above)") from None
+            raise FmuError(
+                f"{self.name}: doStep(t = {t:g} s, h = {h:g} s) failed: {e} "
+                "(the FMU's log message is above)"
+            ) from None
         self.get()
 
     def close(self) -> None:
@@ -180,24 +185,40 @@ class CoSimulation:
             self._slaves[model] = Slave(self.fmus / f"{model}.fmu", *io)
         return self._slaves[model]
 
-    def run(
-        self,
-        controller: str,
-        n_steps: int,
-        h: float,
-        plant_parameters: dict[str, float],
-        reference_parameters: dict[str, float | int | bool | str],
-        controller_parameters: dict[str, float] | None = None,
-    ) -> Trajectory:
-        """One run of `controller` (FMU model name) for n_steps steps of h [s]; rows k = 0..N."""
-        ref, ctrl, plant = (self.slave(m) for m in (REFERENCE_FMU, controller, PLANT_FMU))
-        ref.initialize(reference_parameters)
-        plant.initialize(plant_parameters)
-        ctrl.initialize(controller_parameters or {}, (ref.y[0], ref.y[1], plant.y[0]))
-        n = n_steps + 1
-        rows = np.empty((n, 8))  # COLUMNS order
+    def run(self, scenario: Scenario, controller: str, order: str = "gauss-seidel") -> Trajectory:
+        """One run of `controller` (a scenario controller name, e.g. "lpv") in `scenario`.
+
+        order "gauss-seidel" (the master's own, see the module docstring; rows k = 0..N) or
+        "jacobi" (every FMU gets the others' outputs at t_k, as ecos, libcosim, fmpy.ssp and
+        Simulink step them: one more step of delay on the controller output; row k holds what
+        every importer sees at t_k, the torque held on [t_k, t_k+1) and ρ sampled at t_k−1).
+        """
+        if controller not in CONTROLLER_FMUS:
+            raise FmuError(
+                f"controller {controller!r} is invalid: allowed {', '.join(CONTROLLER_FMUS)}"
+            )
+        if order not in ORDERS:
+            raise FmuError(f"order {order!r} is invalid: allowed {', '.join(ORDERS)}")
+        ref, ctrl, plant = (
+            self.slave(m) for m in (REFERENCE_FMU, CONTROLLER_FMUS[controller], PLANT_FMU)
+        )
+        ref.initialize(scenario.reference.fmu_parameters())
+        plant.initialize(scenario.plant_parameters())
+        ctrl.initialize(
+            scenario.controller_parameters.get(controller, {}), (ref.y[0], ref.y[1], plant.y[0])
+        )
+        n, h = scenario.n_steps, scenario.step
+        rows = np.empty((n + 1, len(COLUMNS)))
+        if order == "jacobi":
+            self._jacobi(ref, ctrl, plant, rows, h)
+        else:
+            self._gauss_seidel(ref, ctrl, plant, rows, h)
+        return Trajectory(*rows.T.copy())
+
+    @staticmethod
+    def _gauss_seidel(ref: Slave, ctrl: Slave, plant: Slave, rows: np.ndarray, h: float) -> None:
         ry, cu, cy, pu, py = ref.y, ctrl.u, ctrl.y, plant.u, plant.y
-        for k in range(n):
+        for k in range(len(rows)):
             t = k * h
             cu[0], cu[1], cu[2] = ry[0], ry[1], py[0]
             row = rows[k]
@@ -209,7 +230,23 @@ class CoSimulation:
             plant.step(t, h)
             ref.step(t, h)
             row[4], row[5], row[7] = cy[0], py[2], cy[1]
-        return Trajectory(*rows.T.copy())
+
+    @staticmethod
+    def _jacobi(ref: Slave, ctrl: Slave, plant: Slave, rows: np.ndarray, h: float) -> None:
+        ry, cu, cy, pu, py = ref.y, ctrl.u, ctrl.y, plant.u, plant.y
+        n = len(rows) - 1
+        for k in range(n + 1):
+            t = k * h
+            cu[0], cu[1], cu[2] = ry[0], ry[1], py[0]
+            pu[0] = cy[0]
+            ctrl.set()
+            plant.set()
+            plant.get()  # τ_applied = sat(τ_cmd) follows the new input (direct feedthrough)
+            rows[k] = t, ry[0], py[0], py[1], pu[0], py[2], py[3], cy[1]
+            if k < n:
+                ctrl.step(t, h)
+                plant.step(t, h)
+                ref.step(t, h)
 
     def close(self) -> None:
         """Free every instance."""
@@ -222,4 +259,3 @@ class CoSimulation:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-

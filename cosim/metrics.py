@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from cosim.trajectory import Trajectory
-from design.plant import LEVER_ARM_M
+from ..design.plant import LEVER_ARM_M
+from .trajectory import Trajectory
 
 METRIC_KEYS = (
     "t_first_reach_s",
@@ -21,8 +21,9 @@ METRIC_KEYS = (
 )
 
 
-def first_reach_time(time: np.ndarray, theta: np.ndarray, theta_start: float,
-                     theta_final: float) -> float | None:
+def first_reach_time(
+    time: np.ndarray, theta: np.ndarray, theta_start: float, theta_final: float
+) -> float | None:
     """First time [s] θ reaches θ_final coming from θ_start (linear between samples); None if never.
 
     None also for a zero slew (θ_start = θ_final), where "reaching" has no meaning.
@@ -55,8 +56,9 @@ def settle_time(time: np.ndarray, error: np.ndarray, band: float) -> float | Non
     return float(time[i] + (time[i + 1] - time[i]) * (e0 - band) / (e0 - e1))
 
 
-def overshoot(theta: np.ndarray, theta_start: float,
-              theta_final: float) -> tuple[float, float | None]:
+def overshoot(
+    theta: np.ndarray, theta_start: float, theta_final: float
+) -> tuple[float, float | None]:
     """Maximum overshoot beyond θ_final: (deg, % of the slew).
 
     For a zero slew: (max |θ − θ_final| in deg, None).
@@ -68,8 +70,13 @@ def overshoot(theta: np.ndarray, theta_start: float,
     return math.degrees(beyond), 100.0 * beyond / abs(slew)
 
 
-def compute_metrics(traj: Trajectory, theta_start: float, theta_final: float, tau_max: float,
-                    lever_arm: float = LEVER_ARM_M) -> dict[str, float | None]:
+def compute_metrics(
+    traj: Trajectory,
+    theta_start: float,
+    theta_final: float,
+    tau_max: float,
+    lever_arm: float = LEVER_ARM_M,
+) -> dict[str, float | None]:
     """All metrics of one run (keys METRIC_KEYS).
 
     traj: the run; theta_start, theta_final: slew start and end [rad]; tau_max: thruster limit

@@ -1,23 +1,26 @@
-"""Run scenarios through the FMUs: one CSV per run, metrics.json, progress on stdout."""
+"""Run scenarios through the FMUs: Run objects, one CSV per run and metrics.json."""
 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from cosim.master import CoSimulation
-from cosim.metrics import compute_metrics
-from cosim.scenario import CONTROLLER_FMUS, Reference, Scenario, load_scenario
-from cosim.trajectory import Trajectory
+from .master import CoSimulation
+from .metrics import compute_metrics
+from .scenario import Scenario
+from .trajectory import Trajectory
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
 class Run:
-    """One finished run: its scenario, controller, trajectory and metrics."""
+    """One finished run: its scenario, controller, trajectory (SI) and metrics."""
 
     scenario: Scenario
     controller: str
@@ -41,17 +44,6 @@ class Run:
         }
 
 
-def reference_parameters(ref: Reference) -> dict[str, float | bool]:
-    """SlewReference.fmu parameters [SI] for a reference profile."""
-    return {
-        "t_start": ref.start_time,
-        "rate": ref.rate,
-        "theta_start": ref.start,
-        "theta_end": ref.final,
-        "step": ref.profile == "step",
-    }
-
-
 def _fmt(value: float | None, unit: str, digits: int = 1) -> str:
     return "never" if value is None else f"{value:.{digits}f} {unit}"
 
@@ -67,29 +59,33 @@ def summary_line(metrics: dict[str, float | None]) -> str:
     )
 
 
-def run_scenario(scenario: Scenario, sim: CoSimulation,
-                 controllers: Iterable[str] | None = None) -> list[Run]:
-    """Run `controllers` (default: the scenario's) through the FMUs of `sim`, printing progress."""
-    plant = scenario.plant_model()
-    runs = []
-    for controller in scenario.controllers if controllers is None else controllers:
-        print(f"  [{scenario.name}] {controller}: {scenario.n_steps} steps of {scenario.step} s …",
-              end="", flush=True)
-        start = time.perf_counter()
-        traj = sim.run(
-            CONTROLLER_FMUS[controller],
-            scenario.n_steps,
-            scenario.step,
-            scenario.plant_parameters(),
-            reference_parameters(scenario.reference),
-            scenario.controller_parameters.get(controller),
-        )
-        seconds = time.perf_counter() - start
-        metrics = compute_metrics(traj, scenario.reference.start, scenario.reference.final,
-                                  plant.tau_max)
-        print(f" {seconds:.1f} s; {summary_line(metrics)}", flush=True)
-        runs.append(Run(scenario, controller, traj, metrics, seconds))
-    return runs
+def run_one(scenario: Scenario, sim: CoSimulation, controller: str) -> Run:
+    """Run `controller` in `scenario` through the FMUs of `sim` and compute its metrics."""
+    start = time.perf_counter()
+    traj = sim.run(scenario, controller)
+    seconds = time.perf_counter() - start
+    metrics = compute_metrics(
+        traj, scenario.reference.start, scenario.reference.final, scenario.plant_model().tau_max
+    )
+    log.info(
+        "  [%s] %s: %d steps of %g s in %.1f s; %s",
+        scenario.name,
+        controller,
+        scenario.n_steps,
+        scenario.step,
+        seconds,
+        summary_line(metrics),
+        extra={"run": f"{scenario.name} @ {scenario.step:g} s / {controller}", "seconds": seconds},
+    )
+    return Run(scenario, controller, traj, metrics, seconds)
+
+
+def run_scenario(
+    scenario: Scenario, sim: CoSimulation, controllers: Iterable[str] | None = None
+) -> list[Run]:
+    """Run `controllers` (default: the scenario's) through the FMUs of `sim`."""
+    chosen = scenario.controllers if controllers is None else tuple(controllers)
+    return [run_one(scenario, sim, c) for c in chosen]
 
 
 def _clean(value: object) -> object:
@@ -112,16 +108,5 @@ def write_runs(runs: list[Run], out: Path) -> Path:
         r.trajectory.write_csv(out / r.csv)
         entries.append({k: _clean(v) for k, v in r.record().items()})
     path.write_text(json.dumps(entries, indent=1))
+    log.info("wrote %d CSV files and %s", len(runs), path)
     return path
-
-
-def simulate_scenario_file(scenario: Path, fmus: Path, out: Path) -> list[Run]:
-    """`maglev-lpv simulate`: run a scenario file with the FMUs in `fmus`, results to `out`."""
-    sc = load_scenario(scenario)
-    print(f"scenario {sc.name}: {sc.description}", flush=True)
-    with CoSimulation(fmus) as sim:
-        runs = run_scenario(sc, sim)
-    path = write_runs(runs, out)
-    print(f"wrote {len(runs)} CSV files and {path}", flush=True)
-    return runs
-

@@ -27,6 +27,7 @@ The scenario's name is the file name without ``.toml``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -34,18 +35,12 @@ from pathlib import Path
 
 import numpy as np
 
-from design.plant import MagLevPlant, ParameterError
+from ..design.plant import MagLevPlant
+from ..errors import ParameterError, ScenarioError
+from ..interface import CONTROLLER_FMUS, PAPER_RAMP, PLANT_INITIAL_STATE
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 """The shipped scenario files."""
-
-CONTROLLER_FMUS = {
-    "lpv": "LpvController",
-    "hinf_pointing": "HinfPointingController",
-    "hinf_slewing": "HinfSlewingController",
-    "switching": "SwitchingController",
-}
-"""Controller name (as in the scenario and the controller JSON) → FMU model name."""
 
 PROFILES = ("ramp", "step")
 TOP_KEYS = (
@@ -58,22 +53,22 @@ TOP_KEYS = (
     "controller_parameters",
 )
 REFERENCE_KEYS = ("profile", "start_time_s", "rate_deg_s", "start_deg", "final_deg")
-PLANT_KEYS = ("J", "tau_max", "tau_d0", "tau_d1", "disturbance_scale", "theta0", "omega0")
-
-
-class ScenarioError(ValueError):
-    """A scenario file is invalid; the message names the file, the key and the allowed values."""
+PLANT_CONSTANTS = tuple(f.name for f in dataclasses.fields(MagLevPlant))
+PLANT_KEYS = (*PLANT_CONSTANTS, *PLANT_INITIAL_STATE)
 
 
 @dataclass(frozen=True)
 class Reference:
-    """Slew reference θ_ref(t) from `start` to `final` [rad]; ramp at `rate` [rad/s] or a step."""
+    """Slew reference θ_ref(t) from `start` to `final` [rad]; ramp at `rate` [rad/s] or a step.
 
-    profile: str = "ramp"
-    start_time: float = 0.0  # [s]
-    rate: float = math.radians(1.0)  # [rad/s], > 0
-    start: float = 0.0  # [rad]
-    final: float = 0.0  # [rad]
+    The defaults are the paper's slew: 0 → 180° at 1 °/s from t = 20 s.
+    """
+
+    profile: str = "step" if PAPER_RAMP["step"] else "ramp"
+    start_time: float = PAPER_RAMP["t_start"]  # [s]
+    rate: float = PAPER_RAMP["rate"]  # [rad/s], > 0
+    start: float = PAPER_RAMP["theta_start"]  # [rad]
+    final: float = PAPER_RAMP["theta_end"]  # [rad]
 
     def theta_ref(self, t: float | np.ndarray) -> float | np.ndarray:
         """Reference attitude θ_ref(t) [rad] at time t [s]."""
@@ -85,6 +80,26 @@ class Reference:
             out = self.start + math.copysign(1.0, self.final - self.start) * travel
         return out if out.ndim else float(out)
 
+    def fmu_parameters(self) -> dict[str, float | bool]:
+        """SlewReference FMU parameters [SI]."""
+        return {
+            "t_start": self.start_time,
+            "rate": self.rate,
+            "theta_start": self.start,
+            "theta_end": self.final,
+            "step": self.profile == "step",
+        }
+
+    def to_toml(self) -> dict[str, object]:
+        """The [reference] table of a scenario file (degrees, as the file has them)."""
+        return {
+            "profile": self.profile,
+            "start_time_s": self.start_time,
+            "rate_deg_s": math.degrees(self.rate),
+            "start_deg": math.degrees(self.start),
+            "final_deg": math.degrees(self.final),
+        }
+
 
 @dataclass(frozen=True)
 class Scenario:
@@ -92,7 +107,7 @@ class Scenario:
 
     name: str
     controllers: tuple[str, ...]
-    reference: Reference
+    reference: Reference = field(default_factory=Reference)
     stop_time: float = 600.0  # [s]
     step: float = 0.1  # [s]
     plant: dict[str, float] = field(default_factory=dict)  # MagLevPlant.fmu parameters [SI]
@@ -106,13 +121,12 @@ class Scenario:
 
     @property
     def disturbance_scale(self) -> float:
-        """Disturbance scale factor s of this scenario (1.0 unless overridden)."""
-        return self.plant.get("disturbance_scale", 1.0)
+        """Disturbance scale factor s of this scenario."""
+        return self.plant_model().disturbance_scale
 
     def plant_model(self) -> MagLevPlant:
         """The plant constants of this scenario (defaults from design.plant, then overrides)."""
-        keys = ("J", "tau_max", "tau_d0", "tau_d1", "disturbance_scale")
-        return MagLevPlant(**{k: v for k, v in self.plant.items() if k in keys})
+        return MagLevPlant(**{k: v for k, v in self.plant.items() if k in PLANT_CONSTANTS})
 
     @property
     def theta0(self) -> float:
@@ -127,6 +141,46 @@ class Scenario:
     def plant_parameters(self) -> dict[str, float]:
         """All MagLevPlant.fmu parameters for this scenario [SI]."""
         return {**self.plant_model().to_dict(), "theta0": self.theta0, "omega0": self.omega0}
+
+    def to_toml(self) -> dict[str, object]:
+        """The scenario as the dict of a scenario file (parse_scenario(to_toml()) == self)."""
+        return {
+            "description": self.description,
+            "controllers": list(self.controllers),
+            "stop_time_s": self.stop_time,
+            "step_s": self.step,
+            "reference": self.reference.to_toml(),
+            "plant": dict(self.plant),
+            "controller_parameters": {c: dict(p) for c, p in self.controller_parameters.items()},
+        }
+
+    def with_overrides(self, **overrides: object) -> Scenario:
+        """A copy with scenario-file keys replaced and validated like a file.
+
+        Keys as in a scenario file (stop_time_s, step_s, controllers, description); the tables
+        reference, plant and controller_parameters are merged key by key. Example:
+        ``s.with_overrides(stop_time_s=60, plant={"disturbance_scale": 1.6})``.
+        """
+        d = self.to_toml()
+        for key, value in overrides.items():
+            if key not in TOP_KEYS:
+                raise ScenarioError(
+                    f"{self.name}: unknown override {key!r}: allowed {', '.join(TOP_KEYS)}"
+                )
+            if key in ("reference", "plant") and isinstance(value, dict):
+                d[key] = {**d[key], **value}
+            elif key == "controller_parameters" and isinstance(value, dict):
+                merged = dict(d[key])
+                for c, p in value.items():
+                    merged[c] = {**merged.get(c, {}), **p} if isinstance(p, dict) else p
+                d[key] = merged
+            else:
+                d[key] = value
+        return parse_scenario(d, self.name, f"{self.name} (with overrides)")
+
+
+DEFAULTS = Scenario("defaults", ("lpv",))
+"""A scenario with every default; the parser takes its defaults from here."""
 
 
 def _fail(source: str, key: str, value: object, allowed: str) -> None:
@@ -157,7 +211,7 @@ def _table(source: str, key: str, value: object) -> dict:
 
 def _reference(source: str, d: dict) -> Reference:
     _check_keys(source, "reference", d, REFERENCE_KEYS)
-    profile = d.get("profile", "ramp")
+    profile = d.get("profile", Reference.profile)
     if profile not in PROFILES:
         _fail(source, "reference.profile", profile, " or ".join(repr(p) for p in PROFILES))
     if "final_deg" not in d:
@@ -167,11 +221,12 @@ def _reference(source: str, d: dict) -> Reference:
         _number(source, "reference.rate_deg_s", num["rate_deg_s"], positive=True)
     if num.get("start_time_s", 0.0) < 0:
         _fail(source, "reference.start_time_s", num["start_time_s"], "a finite number >= 0")
+    default = Reference()
     return Reference(
         profile=profile,
-        start_time=num.get("start_time_s", 0.0),
-        rate=math.radians(num.get("rate_deg_s", 1.0)),
-        start=math.radians(num.get("start_deg", 0.0)),
+        start_time=num.get("start_time_s", default.start_time),
+        rate=math.radians(num["rate_deg_s"]) if "rate_deg_s" in num else default.rate,
+        start=math.radians(num["start_deg"]) if "start_deg" in num else default.start,
         final=math.radians(num["final_deg"]),
     )
 
@@ -186,8 +241,8 @@ def parse_scenario(d: dict, name: str, source: str = "<scenario>") -> Scenario:
     for c in controllers:
         if c not in CONTROLLER_FMUS:
             _fail(source, "controllers", c, f"a non-empty list of {allowed}")
-    stop = _number(source, "stop_time_s", d.get("stop_time_s", 600.0), positive=True)
-    step = _number(source, "step_s", d.get("step_s", 0.1), positive=True)
+    stop = _number(source, "stop_time_s", d.get("stop_time_s", DEFAULTS.stop_time), positive=True)
+    step = _number(source, "step_s", d.get("step_s", DEFAULTS.step), positive=True)
     if step > stop or abs(stop / step - round(stop / step)) > 1e-9 * stop / step:
         _fail(source, "step_s", step, f"a divisor of stop_time_s = {stop} that is <= it")
     reference = _reference(source, _table(source, "reference", d.get("reference")))
@@ -235,3 +290,24 @@ def load_scenario(path: Path) -> Scenario:
 def shipped_scenarios() -> list[Path]:
     """The scenario files shipped in cosim/scenarios/, sorted by name."""
     return sorted(SCENARIO_DIR.glob("*.toml"))
+
+
+def scenario_names() -> list[str]:
+    """Names of the shipped scenarios (file names without .toml), sorted."""
+    return [p.stem for p in shipped_scenarios()]
+
+
+def resolve_scenario(scenario: Scenario | str | Path) -> Scenario:
+    """A Scenario from a Scenario, a scenario file path, or the name of a shipped scenario."""
+    if isinstance(scenario, Scenario):
+        return scenario
+    path = Path(scenario)
+    if path.suffix != ".toml" and path.name == str(scenario):
+        shipped = SCENARIO_DIR / f"{scenario}.toml"
+        if not shipped.is_file():
+            raise ScenarioError(
+                f"no shipped scenario {str(scenario)!r}: allowed {', '.join(scenario_names())} "
+                "or the path of a .toml file"
+            )
+        path = shipped
+    return load_scenario(path)

@@ -23,9 +23,10 @@ from xml.etree import ElementTree as ET
 import numpy as np
 from fmpy import read_model_description
 
-from cosim.interop import CONNECTIONS, PLANT, SIGNALS, component_models, scenario_parameters
-from cosim.scenario import CONTROLLER_FMUS, Scenario
-from cosim.trajectory import Trajectory
+from ..interface import CONTROLLER_FMUS
+from .interop import CONNECTIONS, PLANT, SIGNALS, component_models, scenario_parameters
+from .scenario import Scenario
+from .trajectory import Trajectory
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -55,8 +56,9 @@ def _units(parent: ET.Element, tag: str, used: set[str], descriptions: list) -> 
     units = _el(parent, tag)
     for name in sorted(used):
         unit = next(u for md in descriptions for u in md.unitDefinitions if u.name == name)
-        exps = {b: str(getattr(unit.baseUnit, b)) for b in BASE_UNITS
-                if getattr(unit.baseUnit, b, 0)}
+        exps = {
+            b: str(getattr(unit.baseUnit, b)) for b in BASE_UNITS if getattr(unit.baseUnit, b, 0)
+        }
         _el(_el(units, "ssc:Unit", name=name), "ssc:BaseUnit", **exps)
 
 
@@ -90,8 +92,9 @@ def export_ssp(scenario: Scenario, fmus: Path, out: Path, controller: str | None
     """
     controller = controller or scenario.controllers[0]
     if controller not in CONTROLLER_FMUS:
-        raise ValueError(f"controller {controller!r} is invalid: allowed "
-                         f"{', '.join(CONTROLLER_FMUS)}")
+        raise ValueError(
+            f"controller {controller!r} is invalid: allowed {', '.join(CONTROLLER_FMUS)}"
+        )
     models = component_models(controller)
     paths = {c: Path(fmus) / f"{m}.fmu" for c, m in models.items()}
     for path in paths.values():
@@ -101,22 +104,39 @@ def export_ssp(scenario: Scenario, fmus: Path, out: Path, controller: str | None
     variables = {c: {v.name: v for v in md.modelVariables} for c, md in descriptions.items()}
     values = scenario_parameters(scenario, controller)
     for c, params in values.items():
-        unknown = [k for k in params if variables[c].get(k) is None
-                   or variables[c][k].causality != "parameter"]
+        unknown = [
+            k
+            for k in params
+            if variables[c].get(k) is None or variables[c][k].causality != "parameter"
+        ]
         if unknown:
             raise ValueError(f"{models[c]}.fmu has no parameter(s) {', '.join(unknown)}")
 
-    root = _el(None, "ssd:SystemStructureDescription", version="1.0",
-               name=f"{scenario.name}_{controller}", generationTool="maglev-lpv cosim.ssp",
-               description=scenario.description or scenario.name)
-    system = _el(root, "ssd:System", name="closed_loop",
-                 description=f"SlewReference -> {models['controller']} -> MagLevPlant")
+    root = _el(
+        None,
+        "ssd:SystemStructureDescription",
+        version="1.0",
+        name=f"{scenario.name}_{controller}",
+        generationTool="maglev-lpv cosim.ssp",
+        description=scenario.description or scenario.name,
+    )
+    system = _el(
+        root,
+        "ssd:System",
+        name="closed_loop",
+        description=f"SlewReference -> {models['controller']} -> MagLevPlant",
+    )
     elements = _el(system, "ssd:Elements")
     used_units: set[str] = set()
     files: dict[str, bytes] = {}
     for c, md in descriptions.items():
-        comp = _el(elements, "ssd:Component", name=c, type="application/x-fmu-sharedlibrary",
-                   source=f"resources/{models[c]}.fmu")
+        comp = _el(
+            elements,
+            "ssd:Component",
+            name=c,
+            type="application/x-fmu-sharedlibrary",
+            source=f"resources/{models[c]}.fmu",
+        )
         connectors = _el(comp, "ssd:Connectors")
         for v in md.modelVariables:
             if v.causality in ("input", "output") and v.type == "Real":
@@ -130,20 +150,32 @@ def export_ssp(scenario: Scenario, fmus: Path, out: Path, controller: str | None
             files[source] = _ssv(scenario.name, values[c], variables[c], md)
     connections = _el(system, "ssd:Connections")
     for src, out_var, sink, in_var in CONNECTIONS:
-        _el(connections, "ssd:Connection", startElement=src, startConnector=out_var,
-            endElement=sink, endConnector=in_var)
+        _el(
+            connections,
+            "ssd:Connection",
+            startElement=src,
+            startConnector=out_var,
+            endElement=sink,
+            endConnector=in_var,
+        )
     _units(root, "ssd:Units", used_units, list(descriptions.values()))
-    experiment = _el(root, "ssd:DefaultExperiment", startTime="0.0",
-                     stopTime=repr(scenario.stop_time))
+    experiment = _el(
+        root, "ssd:DefaultExperiment", startTime="0.0", stopTime=repr(scenario.stop_time)
+    )
     annotation = _el(_el(experiment, "ssd:Annotations"), "ssc:Annotation", type=STEP_ANNOTATION)
-    _el(annotation, "mlv:FixedStep", stepSize=repr(scenario.step),
-        description="communication step [s] = controller sample time")
+    _el(
+        annotation,
+        "mlv:FixedStep",
+        stepSize=repr(scenario.step),
+        description="communication step [s] = controller sample time",
+    )
 
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr("SystemStructure.ssd",
-                    ET.tostring(root, xml_declaration=True, encoding="UTF-8"))
+        zf.writestr(
+            "SystemStructure.ssd", ET.tostring(root, xml_declaration=True, encoding="UTF-8")
+        )
         for c, path in paths.items():
             zf.write(path, f"resources/{models[c]}.fmu")
         for name, data in files.items():
@@ -174,8 +206,9 @@ def fmpy_parameter_set(ssp: Path):
             for pset in binding.parameterValues:
                 for p in pset.parameters:
                     value = float(p.value == "true") if p.type == "Boolean" else float(p.value)
-                    parameters.append(Parameter(name=f"{comp.name}.{p.name}", type=p.type,
-                                                value=value))
+                    parameters.append(
+                        Parameter(name=f"{comp.name}.{p.name}", type=p.type, value=value)
+                    )
     return ParameterSet(name=ssd.name, parameters=parameters)
 
 

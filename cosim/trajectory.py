@@ -41,8 +41,9 @@ class Trajectory:
         """Write the CSV (header COLUMNS, full double precision); folders created."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        np.savetxt(path, self.as_array(), fmt="%.17g", delimiter=",", header=",".join(COLUMNS),
-                   comments="")
+        np.savetxt(
+            path, self.as_array(), fmt="%.17g", delimiter=",", header=",".join(COLUMNS), comments=""
+        )
         return path
 
     @classmethod

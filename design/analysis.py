@@ -21,9 +21,9 @@ import control as ct
 import numpy as np
 from scipy.optimize import brentq
 
-from design.hinf import SS
-from design.plant import MagLevPlant
-from design.weights import DesignPoint
+from .hinf import SS
+from .plant import MagLevPlant
+from .weights import DesignPoint
 
 MARGIN_GRID = np.logspace(-5, 4, 2700)  # dense log grid for the margins [rad/s], 300/decade
 BLOCKS = ("S", "SP", "KS", "KSP")

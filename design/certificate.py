@@ -11,18 +11,23 @@ minimize γ. Any feasible γ bounds the induced L2 gain of the LPV closed loop f
 
 from __future__ import annotations
 
+import logging
 import time
 import warnings
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
 
-from design.genplant import osborne
-from design.lmi import Basis, SynthesisError, VerifiedClarabel
+from ..errors import SynthesisError
+from .genplant import osborne
+from .lmi import Basis, VerifiedClarabel
 
-BRL_SLACK = 0.01  # the certified γ is 1 % above the (unverifiable) minimum
+log = logging.getLogger(__name__)
+
+# When Clarabel's last iterate at the minimum does not verify, the certificate is re-solved as a
+# feasibility problem at γ 1 % above that minimum; only then is the certified γ above it.
+BRL_SLACK = 0.01
 
 SS = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -48,14 +53,13 @@ def certify(
     bound: float = 1e6,
     margin: float = 1e-9,
     tol: float = 1e-6,
-    progress: Callable[[str], None] | None = None,
 ) -> Certificate:
     """Upper bound on the induced L2 gain of the closed loops `loops` (one per grid ρ [rad]).
 
     The closed loops are balanced with one diagonal state scaling for all grid points first
     (the bound does not depend on it). Raises SynthesisError if the SDP fails or does not verify.
     """
-    say = progress or (lambda _m: None)
+    say = log.debug
     t0 = time.perf_counter()
     t = osborne([cl[:3] for cl in loops])
     loops = [

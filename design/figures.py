@@ -22,10 +22,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from design.analysis import BLOCKS, four_block, weight_bounds  # noqa: E402
-from design.hinf import SS  # noqa: E402
-from design.plant import NOMINAL_PLANT, MagLevPlant  # noqa: E402
-from design.weights import DesignPoint, ScheduledWeights  # noqa: E402
+from .analysis import BLOCKS, four_block, weight_bounds  # noqa: E402
+from .hinf import SS  # noqa: E402
+from .plant import NOMINAL_PLANT, MagLevPlant  # noqa: E402
+from .weights import DesignPoint, ScheduledWeights  # noqa: E402
 
 DPI = 150
 GM_REQ_DB = 6.0  # aerospace requirement on |GM| [dB]

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from design.plant import MagLevPlant
-from design.weights import DesignPoint
+from .plant import MagLevPlant
+from .weights import DesignPoint
 
 
 @dataclass(frozen=True)

@@ -9,29 +9,32 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import logging
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import control as ct
 import numpy as np
 
-from design.genplant import (
+from ..errors import SynthesisError
+from .genplant import (
     GenPlant,
     Scaling,
     generalized_plant,
     osborne_state_scaling,
     signal_scaling,
 )
-from design.lmi import LmiSolution, SynthesisError, solve_lmis
-from design.plant import MagLevPlant
-from design.weights import DesignPoint
+from .lmi import LmiSolution, solve_lmis
+from .plant import MagLevPlant
+from .settings import PAPER_DESIGN
+from .weights import DesignPoint
+
+log = logging.getLogger(__name__)
 
 SS = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 STORAGE_BOUND = 1e4  # bound on the storage matrices in scaled coordinates (see design_scaling)
-BACKOFF = 1.02  # γ used = BACKOFF · γ_opt; the controller is built from the back-off solution
 
 
 def design_scaling(plant: MagLevPlant, points: list[DesignPoint]) -> Scaling:
@@ -104,24 +107,26 @@ def synthesize_lti(
     plant: MagLevPlant,
     point: DesignPoint,
     name: str = "hinf",
-    backoff: float = BACKOFF,
+    backoff: float = PAPER_DESIGN.lti_backoff,
     scaling: Scaling | None = None,
-    progress: Callable[[str], None] | None = None,
 ) -> LtiDesign:
-    """H∞ controller for the design point by the LMIs: minimize γ, back off, rebuild, verify."""
-    say = progress or (lambda _m: None)
+    """H∞ controller for the design point by the LMIs: minimize γ, back off, rebuild, verify.
+
+    backoff: γ = backoff·γ_opt; the controller is built from the back-off solution.
+    """
+    say = log.debug
     t0 = time.perf_counter()
     g_si = generalized_plant(plant, point)
     sc = scaling or design_scaling(plant, [point])
     g = g_si.scaled(sc)
     rho = np.array([0.0])
     say(f"{name}: minimizing γ")
-    opt = solve_lmis([g], rho, bound=STORAGE_BOUND, progress=progress)
+    opt = solve_lmis([g], rho, bound=STORAGE_BOUND)
     gamma = backoff * opt.gamma
     say(
         f"{name}: back-off to γ = {gamma:.5g} ({backoff:g} × γ_opt), maximizing the coupling margin"
     )
-    sol = solve_lmis([g], rho, gamma_fixed=gamma, bound=STORAGE_BOUND, progress=progress)
+    sol = solve_lmis([g], rho, gamma_fixed=gamma, bound=STORAGE_BOUND)
     K = sc.unscale_controller(*sol.controller(g, 0.0))
     norm, worst = verify_controller(g_si, K, gamma)
     t = time.perf_counter() - t0

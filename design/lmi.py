@@ -14,7 +14,9 @@ point ρ_i and rate vertex ρ̇ = ±ν:
 Storage functions X(ρ) = Σ f_k(ρ) X_k, Y(ρ) = Σ f_k(ρ) Y_k over a basis of r = ρ/ρ_scale.
 `structure` says which one is constant: "Y_const" (inverse-type storage constant, controller
 state z = N' x_K with N = I − X Y, M = I) or "X_const" (N = I, M' = I − X Y). Either way the
-controller needs no ρ̇. "both" lets both vary; then A_K would need ρ̇, so it only yields γ.
+controller needs no ρ̇. "both" lets both vary; the exact A_K would then need ρ̇, so the
+controller is rebuilt at ρ̇ = 0 (LmiSolution.controller(drop_rate_term=True)) and the closed loop
+that runs has to be proven separately (design.certificate).
 Â, B̂, Ĉ, D̂ are free at each grid point and linear between grid points.
 
 The plant must be scaled first (see design.genplant); every result is checked a posteriori.
@@ -22,24 +24,21 @@ The plant must be scaled first (see design.genplant); every result is checked a 
 
 from __future__ import annotations
 
+import logging
 import time
 import warnings
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
 
 import cvxpy as cp
 import numpy as np
 from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import CLARABEL
 
-from design.artifacts import interpolate
-from design.genplant import GenPlant
+from ..errors import SynthesisError
+from .artifacts import interpolate
+from .genplant import GenPlant
+from .settings import Structure
 
-Structure = Literal["Y_const", "X_const", "both"]
-
-
-class SynthesisError(RuntimeError):
-    """The SDP failed (infeasible, numerical trouble) or its solution did not verify."""
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -208,7 +207,6 @@ def solve_lmis(
     gamma_fixed: float | None = None,
     bound: float = 1e8,
     margin: float = 1e-7,
-    progress: Callable[[str], None] | None = None,
 ) -> LmiSolution:
     """Minimize γ over the grid (or, with gamma_fixed, maximize the coupling margin at that γ).
 
@@ -216,10 +214,10 @@ def solve_lmis(
     bound: upper bound on the storage matrices; margin: strictness of the LMIs.
     Raises SynthesisError with the solver status when the SDP fails.
     """
-    say = progress or (lambda _msg: None)
+    say = log.debug
     t0 = time.perf_counter()
     rho = np.atleast_1d(np.asarray(rho, dtype=float))
-    m, n = len(plants), plants[0].n
+    n = plants[0].n
     nu_in, ny = plants[0].B2.shape[1], plants[0].C2.shape[0]
     nb = len(basis.powers)
     X_const = structure == "X_const"
@@ -256,7 +254,6 @@ def solve_lmis(
             cons.append(_sym(X) << bound * I_n)
         if i == 0 or not Y_const:
             cons.append(_sym(Y) << bound * I_n)
-        say(f"  grid point {i + 1}/{m} assembled (ρ = {np.degrees(r):.3f}°)")
     if gamma_fixed is None:
         objective = cp.Minimize(gamma)
     else:

@@ -1,6 +1,6 @@
 """Grid-based, rate-bounded LPV induced-L2 synthesis scheduled on ρ = |θ − θ_final| [rad].
 
-Steps (paper section "Controller Synthesis"; method notes in shared/lpv-synthesis-notes.md):
+Steps (the paper's section "Controller Synthesis"):
 1. G(ρ) from the scheduled weights on an evenly spaced grid over [ρ_p, ρ_a], one scaling for all.
 2. Frozen LTI optima at every grid point: max_i γ_i is a lower bound for the LPV γ.
 3. Minimize γ over storage functions X(ρ), Y(ρ) in the basis (default {1, r², r⁴}, r = ρ/ρ_a)
@@ -12,22 +12,24 @@ Steps (paper section "Controller Synthesis"; method notes in shared/lpv-synthesi
 
 from __future__ import annotations
 
+import logging
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from design import figures
-from design.analysis import margins
-from design.artifacts import ControllerTable
-from design.certificate import Certificate, certify
-from design.genplant import GenPlant, Scaling, generalized_plant
-from design.hinf import STORAGE_BOUND, closed_loop, design_scaling, hinf_norm
-from design.lmi import Basis, LmiSolution, Structure, SynthesisError, solve_lmis
-from design.plant import MagLevPlant, require
-from design.weights import DEG, ScheduledWeights
+from ..errors import SynthesisError
+from .analysis import margins
+from .artifacts import ControllerTable
+from .certificate import Certificate, certify
+from .genplant import GenPlant, Scaling, generalized_plant
+from .hinf import STORAGE_BOUND, closed_loop, design_scaling, hinf_norm
+from .lmi import Basis, LmiSolution, solve_lmis
+from .plant import MagLevPlant, require
+from .settings import PAPER_DESIGN, DesignSettings, Structure
+from .weights import ScheduledWeights
+
+log = logging.getLogger(__name__)
 
 SS = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -37,9 +39,6 @@ SS = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 #   both 1.81 / 1.47 / 34.9° / yes;  X_const 3.58 / 2.4–2.6 / 39.9° / no (final error 0.16°);
 #   Y_const 5.05 / 15–20 (fails the 1.05 γ check). At ν = 1°/s 'both' fails its checks
 #   (a frozen loop between grid points is unstable): use 'X_const' there.
-DEFAULT_STRUCTURE: Structure = "both"
-DENSE_FACTOR = 10  # checks run on a grid 10× denser than the synthesis grid
-CHECK_TOLERANCE = 1.05  # certificate and frozen norms must stay within 1.05 γ
 
 
 @dataclass
@@ -73,13 +72,12 @@ def table_grid(rho_p: float, rho_a: float, n: int) -> np.ndarray:
 def synthesize_lpv(
     plant: MagLevPlant,
     weights: ScheduledWeights,
-    grid_points: int = 20,
-    nu: float = 0.1 * DEG,
-    structure: Structure = DEFAULT_STRUCTURE,
+    grid_points: int = PAPER_DESIGN.grid_points,
+    nu: float = PAPER_DESIGN.nu,
+    structure: Structure = PAPER_DESIGN.structure,
     basis: Basis | None = None,
-    backoff: float = 1.05,
-    table_points: int = 361,
-    progress: Callable[[str], None] | None = None,
+    backoff: float = PAPER_DESIGN.backoff,
+    table_points: int = PAPER_DESIGN.table_points,
 ) -> LpvDesign:
     """LPV controller K(ρ) for the scheduled weights; ν [rad/s] bounds |ρ̇|.
 
@@ -87,7 +85,7 @@ def synthesize_lpv(
     proves what the table achieves); "Y_const"/"X_const" give a controller that is ρ̇-free
     within the synthesis LMIs themselves.
     """
-    say = progress or (lambda _m: None)
+    say = log.info
     require(isinstance(grid_points, int) and grid_points >= 2, "grid_points", grid_points, ">= 2")
     require(np.isfinite(nu) and nu >= 0, "nu", nu, "a finite rate bound >= 0 rad/s")
     require(1.0 <= backoff <= 2.0, "backoff", backoff, "1 <= backoff <= 2")
@@ -100,7 +98,10 @@ def synthesize_lpv(
     sc = design_scaling(plant, points)
     gs = [generalized_plant(plant, w).scaled(sc) for w in points]
     times["build_s"] = time.perf_counter() - t0
-    say(f"LPV: {grid_points} grid points over [{np.degrees(rho[0]):.3g}°, 180°] assembled")
+    say(
+        f"LPV: {grid_points} grid points over [{np.degrees(rho[0]):.3g}°, "
+        f"{np.degrees(rho[-1]):.4g}°] assembled"
+    )
 
     t1 = time.perf_counter()
     frozen = np.array([solve_lmis([g], np.array([0.0]), bound=STORAGE_BOUND).gamma for g in gs])
@@ -109,12 +110,10 @@ def synthesize_lpv(
 
     t2 = time.perf_counter()
     say(f"LPV: minimizing γ ({structure}, basis {basis.describe()}, ν = {np.degrees(nu):g}°/s)")
-    opt = solve_lmis(gs, rho, basis, nu, structure, bound=STORAGE_BOUND, progress=progress)
+    opt = solve_lmis(gs, rho, basis, nu, structure, bound=STORAGE_BOUND)
     gamma = backoff * opt.gamma
     say(f"LPV: back-off to γ = {gamma:.5g} ({backoff:g} × γ_opt)")
-    sol = solve_lmis(
-        gs, rho, basis, nu, structure, gamma_fixed=gamma, bound=STORAGE_BOUND, progress=progress
-    )
+    sol = solve_lmis(gs, rho, basis, nu, structure, gamma_fixed=gamma, bound=STORAGE_BOUND)
     times["synthesis_s"] = time.perf_counter() - t2
 
     t3 = time.perf_counter()
@@ -174,7 +173,6 @@ def certify_design(
     weights: ScheduledWeights,
     design: LpvDesign,
     nu: float | None = None,
-    progress: Callable[[str], None] | None = None,
 ) -> Certificate:
     """Rate-bounded BRL certificate of the closed loop with the table, on the synthesis grid."""
     nu = design.nu if nu is None else nu
@@ -183,7 +181,7 @@ def certify_design(
     for r in design.rho_grid:
         g: GenPlant = generalized_plant(plant, weights.at(r)).scaled(sc)
         loops.append(closed_loop(g, sc.scale_controller(*design.table.at(r))))
-    return certify(loops, design.rho_grid, design.basis, nu, progress=progress)
+    return certify(loops, design.rho_grid, design.basis, nu)
 
 
 def lpv_margins(plant: MagLevPlant, table: ControllerTable, rho: np.ndarray) -> dict:
@@ -197,110 +195,93 @@ def lpv_margins(plant: MagLevPlant, table: ControllerTable, rho: np.ndarray) -> 
     }
 
 
-def run_lpv(
-    out: Path,
-    plant: MagLevPlant,
-    weights: ScheduledWeights,
-    nu_deg_s: float,
-    grid_points: int,
-    progress: Callable[[str], None] = print,
-    structure: Structure = DEFAULT_STRUCTURE,
-) -> dict:
-    """LPV design step of `maglev-lpv design`: synthesis, table, certificate, checks, figures.
+@dataclass
+class DenseChecks:
+    """Frozen checks of the controller table on a grid denser than the synthesis grid."""
 
-    Writes out/controllers/lpv.json and out/design/lpv_*.png; returns the summary fields.
+    rho: np.ndarray  # [rad]
+    frozen_hinf: np.ndarray  # H∞ norm of the weighted closed loop at each ρ
+    max_pole_real: np.ndarray  # largest closed-loop pole real part at each ρ [1/s]
+    margins: dict[str, np.ndarray]  # lpv_margins at each ρ
+
+    @property
+    def min_pm_deg(self) -> float:
+        return float(self.margins["pm_deg"].min())
+
+    @property
+    def min_gm_db(self) -> float:
+        return float(self.margins["gm_db"].min())
+
+
+@dataclass
+class CertifiedLpv:
+    """An LPV design whose controller table passed the certificate and the dense checks."""
+
+    design: LpvDesign
+    certificate: Certificate
+    dense: DenseChecks
+
+    @property
+    def table(self) -> ControllerTable:
+        return self.design.table
+
+
+def dense_checks(
+    plant: MagLevPlant, weights: ScheduledWeights, table: ControllerTable, rho: np.ndarray
+) -> DenseChecks:
+    """Frozen H∞ norms, closed-loop poles and margins of the table at every ρ [rad]."""
+    norms, poles = frozen_norms(plant, weights, table, rho)
+    return DenseChecks(rho, norms, poles, lpv_margins(plant, table, rho))
+
+
+def certified_lpv(
+    plant: MagLevPlant, weights: ScheduledWeights, settings: DesignSettings = PAPER_DESIGN
+) -> CertifiedLpv:
+    """LPV synthesis, certificate and dense checks; raises SynthesisError unless all pass.
+
+    A controller table is returned only if the rate-bounded certificate and every frozen H∞ norm
+    on a grid `settings.dense_factor`× denser than the synthesis grid stay within
+    settings.check_tolerance·γ and every frozen closed loop is stable.
     """
-    t0 = time.perf_counter()
-    d = synthesize_lpv(plant, weights, grid_points, nu_deg_s * DEG, structure, progress=progress)
-
+    d = synthesize_lpv(
+        plant,
+        weights,
+        settings.grid_points,
+        settings.nu,
+        settings.structure,
+        backoff=settings.backoff,
+        table_points=settings.table_points,
+    )
     t1 = time.perf_counter()
-    cert = certify_design(plant, weights, d, progress=progress)
+    cert = certify_design(plant, weights, d)
     d.times["certificate_s"] = time.perf_counter() - t1
+    log.info(
+        "LPV: certificate: induced L2 gain ≤ %.5g (%s, %.1f s)",
+        cert.gamma,
+        cert.status,
+        d.times["certificate_s"],
+    )
 
     t2 = time.perf_counter()
-    dense = np.linspace(weights.rho_p, weights.rho_a, DENSE_FACTOR * grid_points)
-    norms, poles = frozen_norms(plant, weights, d.table, dense)
-    marg = lpv_margins(plant, d.table, dense)
+    dense = np.linspace(weights.rho_p, weights.rho_a, settings.dense_factor * settings.grid_points)
+    checks = dense_checks(plant, weights, d.table, dense)
     d.times["dense_checks_s"] = time.perf_counter() - t2
-    progress(
-        f"LPV: dense grid ({dense.size} points): max frozen ‖F_l‖∞ = {norms.max():.4g}, "
-        f"min PM = {marg['pm_deg'].min():.2f}°, min |GM| = {marg['gm_db'].min():.2f} dB "
-        f"({d.times['dense_checks_s']:.1f} s)"
+    norms, poles = checks.frozen_hinf, checks.max_pole_real
+    log.info(
+        "LPV: dense grid (%d points): max frozen ‖F_l‖∞ = %.4g, min PM = %.2f°, "
+        "min |GM| = %.2f dB (%.1f s)",
+        dense.size,
+        norms.max(),
+        checks.min_pm_deg,
+        checks.min_gm_db,
+        d.times["dense_checks_s"],
     )
-    limit = CHECK_TOLERANCE * d.gamma
+    limit = settings.check_tolerance * d.gamma
     if cert.gamma > limit or norms.max() > limit or poles.max() >= 0:
         raise SynthesisError(
-            f"LPV controller table fails its checks (no lpv.json written): certificate "
-            f"{cert.gamma:.4g}, largest frozen H∞ norm {norms.max():.4g} (both must be ≤ "
-            f"{CHECK_TOLERANCE:g}·γ = {limit:.4g}), largest frozen pole real part {poles.max():.3g}"
-            " (must be < 0); try structure 'X_const', a denser grid or a smaller rate bound"
+            f"LPV controller table fails its checks: certificate {cert.gamma:.4g}, largest "
+            f"frozen H∞ norm {norms.max():.4g} (both must be ≤ {settings.check_tolerance:g}·γ "
+            f"= {limit:.4g}), largest frozen pole real part {poles.max():.3g} (must be < 0); "
+            "try structure 'X_const', a denser grid or a smaller rate bound"
         )
-    path = d.table.write(Path(out) / "controllers" / "lpv.json")
-    progress(f"LPV: wrote {path}")
-
-    des = Path(out) / "design"
-    deg = np.degrees
-    pick = [weights.rho_p, 0.5 * np.pi, weights.rho_a]
-    figs = [
-        figures.margins_vs_rho(
-            deg(dense),
-            marg["pm_deg"],
-            np.c_[marg["gm_db_upper"], marg["gm_db_lower"]],
-            des / "lpv_margins.png",
-        ),
-        figures.plot_loop_shapes(
-            [(f"LPV ρ = {deg(r):.3g}°", d.table.at(r), weights.at(r)) for r in pick],
-            des / "lpv_loop_shapes.png",
-            bounds=[
-                (f"bound ρ = {deg(r):.3g}° (γ = {d.gamma:.3f})", weights.at(r), d.gamma)
-                for r in (weights.rho_p, weights.rho_a)
-            ],
-        ),
-        figures.plot_gamma_lpv(
-            deg(d.rho_grid),
-            d.frozen_gamma,
-            deg(dense),
-            norms,
-            d.gamma,
-            cert.gamma,
-            des / "lpv_gamma.png",
-        ),
-    ]
-    d.times["total_s"] = time.perf_counter() - t0
-    return {
-        "controller": str(path.relative_to(out)),
-        "structure": structure,
-        "controller_needs_rho_dot": False,
-        "synthesis_lmis_cover_controller": structure != "both",
-        "basis": d.basis.describe(),
-        "basis_powers": list(d.basis.powers),
-        "rate_bound_deg_s": nu_deg_s,
-        "rate_bound_rad_s": d.nu,
-        "grid_rho": d.rho_grid.tolist(),
-        "gamma_opt": d.gamma_opt,
-        "backoff": d.backoff,
-        "gamma": d.gamma,
-        "gamma_lower_bound_frozen": d.gamma_lower_bound,
-        "frozen_gamma_grid": d.frozen_gamma.tolist(),
-        "table_points": int(d.table.rho.size),
-        "certificate": {
-            "induced_l2_bound": cert.gamma,
-            "grid_points": cert.grid_points,
-            "rate_bound_rad_s": cert.nu,
-            "max_relative_lmi_eig": cert.max_eig_lmi,
-            "clarabel_status": cert.status,
-        },
-        "dense_grid": {
-            "rho": dense.tolist(),
-            "frozen_hinf": norms.tolist(),
-            "max_frozen_hinf": float(norms.max()),
-            "max_pole_real": float(poles.max()),
-            "pm_deg": marg["pm_deg"].tolist(),
-            "gm_db": marg["gm_db"].tolist(),
-            "min_pm_deg": float(marg["pm_deg"].min()),
-            "min_gm_db": float(marg["gm_db"].min()),
-        },
-        "solver": d.solution.info,
-        "times_s": d.times,
-        "figures": [str(p.relative_to(out)) for p in figs],
-    }
+    return CertifiedLpv(d, cert, checks)

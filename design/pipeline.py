@@ -1,11 +1,11 @@
-"""`maglev-lpv design`: the whole design step and its artifacts.
+"""The whole design step as one object: `run_design(...) -> Design`, then `Design.write(out)`.
 
 1. LTI H∞ controllers hinf_pointing and hinf_slewing by the LMIs (design.hinf.synthesize_lti),
    each checked against python-control/slycot hinfsyn, with margins (design.analysis).
 2. Frozen-grid comparison LMI vs slycot γ at every synthesis grid point ρ_i.
-3. Artifacts: out/controllers/hinf_*.json (design.artifacts schema), out/design/summary.json,
-   out/design/*.png.
-4. The LPV step (design.lpv.run_lpv): out/controllers/lpv.json, certificate, dense checks.
+3. The certified LPV controller (design.lpv.certified_lpv): synthesis, certificate, dense checks.
+run_design does no file I/O; Design.write(out) writes out/controllers/*.json (design.artifacts
+schema), out/design/summary.json (design.summary) and out/design/*.png.
 
 An LTI controller table holds one ρ entry: its design point's ρ (ρ_p for pointing, ρ_a for
 slewing). It is documentary only: a one-entry table is the same controller at every ρ.
@@ -13,57 +13,168 @@ slewing). It is documentary only: a one-entry table is the same controller at ev
 
 from __future__ import annotations
 
-import json
+import logging
 import math
 import time
-from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
+import control as ct
 import numpy as np
 
-from design import figures
-from design.analysis import margins
-from design.artifacts import ControllerTable
-from design.hinf import BACKOFF, LtiDesign, slycot_hinfsyn, synthesize_lti
-from design.lmi import Structure
-from design.lpv import DEFAULT_STRUCTURE, run_lpv
-from design.plant import NOMINAL_PLANT, MagLevPlant, require
-from design.weights import DesignPoint, ScheduledWeights, paper_weights
+from . import figures
+from .analysis import margins
+from .artifacts import ControllerTable
+from .hinf import SS, LtiDesign, slycot_hinfsyn, synthesize_lti
+from .lpv import CertifiedLpv, certified_lpv
+from .plant import NOMINAL_PLANT, MagLevPlant, require
+from .settings import PAPER_DESIGN, DesignSettings
+from .summary import design_summary, write_summary
+from .weights import DesignPoint, ScheduledWeights, paper_weights
 
-SUMMARY_SCHEMA = "maglev-lpv/design-summary/1"
-
-WEIGHT_FORM = {
-    "We": "W_e(s) = (s/M + wB)/(s + wB*A)",
-    "Wu": "W_u(s) = (s/wu + 1)/(s/(wu*h) + 1)",
-    "z1": "z1 = W_e * Reu^-1 * e,  e = r - theta,  r = Reu * w1",
-    "z2": "z2 = W_u * u,  u = tau_cmd",
-    "d": "d = Rdu * w2 (input disturbance torque)",
-    "schedule": "p(rho) = p_p + (p_a - p_p) * sigma(rho) for every weight parameter p",
-    "sigma_literal": "sigma = (1 + tanh(k*(rho - beta)))/2,  beta = (rho_a - rho_p)/2 + rho_p",
-    "sigma_normalized": "sigma = (tanh(k*(rho - beta)) - tanh(k*(rho_p - beta)))"
-    " / (tanh(k*(rho_a - beta)) - tanh(k*(rho_p - beta)))",
-}
-
-Progress = Callable[[str], None]
+log = logging.getLogger(__name__)
 
 
-def _json_safe(x: object) -> object:
-    """Plain JSON values: numpy scalars/arrays to Python, non-finite floats to None."""
-    if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
-    if isinstance(x, list | tuple | np.ndarray):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, np.bool_ | bool):
-        return bool(x)
-    if isinstance(x, np.integer | int):
-        return int(x)
-    if isinstance(x, np.floating | float):
-        return float(x) if math.isfinite(x) else None
-    return x
+@dataclass
+class LtiResult:
+    """One LTI H∞ controller with its slycot reference and margins."""
+
+    design: LtiDesign
+    rho: float  # the design point's ρ [rad] (documentary)
+    point: DesignPoint
+    gamma_slycot: float
+    slycot_time_s: float
+    margins: dict  # design.analysis.margins of our controller
+    slycot_margins: dict  # the same of slycot's controller
+
+    @property
+    def table(self) -> ControllerTable:
+        """The controller as a one-entry table (design.artifacts schema)."""
+        d = self.design
+        return ControllerTable(
+            d.name,
+            d.gamma,
+            [self.rho],
+            *d.K,
+            extra={
+                "gamma_opt": d.gamma_opt,
+                "design_point": self.point.to_dict(),
+                "backoff": d.gamma / d.gamma_opt,
+            },
+        )
 
 
-def _timed_slycot(plant: MagLevPlant, point: DesignPoint) -> tuple[float, tuple, float]:
+@dataclass
+class Design:
+    """Everything the design step produced: LTI and LPV controllers, checks, timings.
+
+    controllers: {"hinf_pointing", "hinf_slewing", "lpv"} → ControllerTable (SI, e [rad] →
+    τ_cmd [N·m]); statespace(name, rho) gives any of them as a control.StateSpace.
+    """
+
+    plant: MagLevPlant
+    weights: ScheduledWeights
+    settings: DesignSettings
+    lti: dict[str, LtiResult]
+    frozen_grid: list[dict]
+    lpv: CertifiedLpv | None
+    times: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def controllers(self) -> dict[str, ControllerTable]:
+        """Controller name → table, the LPV one only if it was designed."""
+        tables = {name: r.table for name, r in self.lti.items()}
+        if self.lpv is not None:
+            tables["lpv"] = self.lpv.table
+        return tables
+
+    def statespace(self, name: str, rho: float | None = None) -> ct.StateSpace:
+        """Controller `name` as a continuous-time control.StateSpace (e [rad] → τ_cmd [N·m]),
+        the LPV controller frozen at ρ [rad] (default ρ_p); LTI controllers ignore ρ."""
+        tables = self.controllers
+        require(name in tables, "controller", name, f"one of {', '.join(tables)}")
+        r = self.weights.rho_p if rho is None else rho
+        require(math.isfinite(r), "rho", r, "a finite number [rad]")
+        return ct.ss(*tables[name].at(r))
+
+    def summary(self) -> dict:
+        """The design summary (design.summary schema), JSON-safe."""
+        return design_summary(self)
+
+    def write(self, out: Path) -> Path:
+        """Write controllers/*.json, design/summary.json and design/*.png under `out`;
+        returns the summary path."""
+        out = Path(out)
+        for name, table in self.controllers.items():
+            table.write(out / "controllers" / f"{name}.json")
+        summary = self.summary()
+        summary["figures"] = [str(p.relative_to(out)) for p in self.figures(out / "design")]
+        path = write_summary(out / "design", summary)
+        log.info("wrote %s", path)
+        return path
+
+    def figures(self, folder: Path) -> list[Path]:
+        """The design figures (PNG) in `folder`."""
+        w, lti, folder = self.weights, self.lti, Path(folder)
+        lti_loops = [(n, r.design.K, r.point) for n, r in lti.items()]
+        paths = [
+            figures.plot_weights(w, folder / "weights.png"),
+            figures.plot_schedule(w, folder / "weight_schedule.png", self.settings.grid_points),
+            figures.plot_loop_shapes(
+                lti_loops,
+                folder / "loop_shapes_hinf.png",
+                bounds=[
+                    (f"bound {n} (γ = {r.design.gamma:.3f})", r.point, r.design.gamma)
+                    for n, r in lti.items()
+                ],
+            ),
+            figures.plot_margins(
+                {n: r.margins for n, r in lti.items()}, folder / "margins_hinf.png"
+            ),
+            figures.plot_gamma_grid(
+                [row["rho_deg"] for row in self.frozen_grid],
+                [row["gamma_lmi"] for row in self.frozen_grid],
+                [row["gamma_slycot"] for row in self.frozen_grid],
+                folder / "gamma_grid.png",
+            ),
+        ]
+        if self.lpv is not None:
+            paths += lpv_figures(self.lpv, w, folder)
+        return paths
+
+
+def lpv_figures(lpv: CertifiedLpv, weights: ScheduledWeights, folder: Path) -> list[Path]:
+    """Margins over ρ, loop shapes at three ρ and γ over ρ of the certified LPV controller."""
+    d, dense, deg = lpv.design, lpv.dense, np.degrees
+    pick = [weights.rho_p, 0.5 * np.pi, weights.rho_a]
+    return [
+        figures.margins_vs_rho(
+            deg(dense.rho),
+            dense.margins["pm_deg"],
+            np.c_[dense.margins["gm_db_upper"], dense.margins["gm_db_lower"]],
+            folder / "lpv_margins.png",
+        ),
+        figures.plot_loop_shapes(
+            [(f"LPV ρ = {deg(r):.3g}°", d.table.at(r), weights.at(r)) for r in pick],
+            folder / "lpv_loop_shapes.png",
+            bounds=[
+                (f"bound ρ = {deg(r):.3g}° (γ = {d.gamma:.3f})", weights.at(r), d.gamma)
+                for r in (weights.rho_p, weights.rho_a)
+            ],
+        ),
+        figures.plot_gamma_lpv(
+            deg(d.rho_grid),
+            d.frozen_gamma,
+            deg(dense.rho),
+            dense.frozen_hinf,
+            d.gamma,
+            lpv.certificate.gamma,
+            folder / "lpv_gamma.png",
+        ),
+    ]
+
+
+def _timed_slycot(plant: MagLevPlant, point: DesignPoint) -> tuple[float, SS, float]:
     """(γ, K, wall time [s]) of the slycot reference."""
     t0 = time.perf_counter()
     gamma, K = slycot_hinfsyn(plant, point)
@@ -71,59 +182,33 @@ def _timed_slycot(plant: MagLevPlant, point: DesignPoint) -> tuple[float, tuple,
 
 
 def design_lti(
-    plant: MagLevPlant, name: str, point: DesignPoint, rho: float, out: Path, say: Progress
-) -> tuple[LtiDesign, dict, dict]:
-    """Synthesize, check against slycot, analyze and write one LTI controller.
-
-    Returns the design, its summary.json entry and its margins (design.analysis.margins).
-    """
-    d = synthesize_lti(plant, point, name)
+    plant: MagLevPlant,
+    name: str,
+    point: DesignPoint,
+    rho: float,
+    backoff: float = PAPER_DESIGN.lti_backoff,
+) -> LtiResult:
+    """Synthesize one LTI controller, check it against slycot and compute its margins."""
+    d = synthesize_lti(plant, point, name, backoff=backoff)
     g_ref, K_ref, t_ref = _timed_slycot(plant, point)
     m, m_ref = margins(plant, d.K), margins(plant, K_ref)
-    AK, BK, CK, DK = d.K
-    table = ControllerTable(
+    log.info(
+        "%s: γ_opt = %.5f (LMI, %.2f s), slycot γ = %.5f (%.2f s), ratio %.5f; γ = %.5f, "
+        "PM = %.2f°, |GM| = %.2f dB",
         name,
+        d.gamma_opt,
+        d.solve_time_s,
+        g_ref,
+        t_ref,
+        d.gamma_opt / g_ref,
         d.gamma,
-        [rho],
-        AK,
-        BK,
-        CK,
-        DK,
-        extra={"gamma_opt": d.gamma_opt, "design_point": point.to_dict(), "backoff": BACKOFF},
+        m["pm_deg"],
+        m["gm_db"],
     )
-    path = table.write(out / "controllers" / f"{name}.json")
-    say(
-        f"{name}: γ_opt = {d.gamma_opt:.5f} (LMI, {d.solve_time_s:.2f} s), slycot γ = {g_ref:.5f} "
-        f"({t_ref:.2f} s), ratio {d.gamma_opt / g_ref:.5f}; γ = {d.gamma:.5f}, "
-        f"PM = {m['pm_deg']:.2f}°, |GM| = {m['gm_db']:.2f} dB → {path}"
-    )
-    entry = {
-        "file": str(path.relative_to(out)),
-        "rho": [rho],
-        "gamma": d.gamma,
-        "gamma_opt": d.gamma_opt,
-        "gamma_slycot": g_ref,
-        "gamma_ratio_lmi_slycot": d.gamma_opt / g_ref,
-        "closed_loop_hinf": d.closed_loop_hinf,
-        "max_cl_pole_real": d.max_cl_pole_real,
-        "min_pm_deg": m["pm_deg"],
-        "min_gm_db": m["gm_db"],
-        "gm_db_upper": m["gm_db_upper"],
-        "gm_db_lower": m["gm_db_lower"],
-        "wc_rad_s": m["wc_rad_s"],
-        "w180_rad_s": m["w180_rad_s"],
-        "s_peak_db": m["s_peak_db"],
-        "solve_time_s": d.solve_time_s,
-        "slycot_time_s": t_ref,
-        "sdp_status": d.lmi.status if d.lmi else None,
-        "slycot_controller_margins": {"min_pm_deg": m_ref["pm_deg"], "min_gm_db": m_ref["gm_db"]},
-    }
-    return d, entry, m
+    return LtiResult(d, rho, point, g_ref, t_ref, m, m_ref)
 
 
-def frozen_grid(
-    plant: MagLevPlant, weights: ScheduledWeights, rho: np.ndarray, say: Progress
-) -> list[dict]:
+def frozen_grid(plant: MagLevPlant, weights: ScheduledWeights, rho: np.ndarray) -> list[dict]:
     """LMI γ_opt (full synthesis and verification) vs slycot γ at every frozen grid point."""
     rows = []
     for i, r in enumerate(rho):
@@ -142,144 +227,78 @@ def frozen_grid(
                 "slycot_time_s": t_ref,
             }
         )
-        say(
-            f"  ρ = {math.degrees(r):8.3f}°: γ LMI {d.gamma_opt:.5f} ({d.solve_time_s:.2f} s), "
-            f"slycot {g_ref:.5f} ({t_ref:.2f} s), ratio {d.gamma_opt / g_ref:.5f}"
+        log.debug(
+            "  ρ = %8.3f°: γ LMI %.5f (%.2f s), slycot %.5f (%.2f s), ratio %.5f",
+            math.degrees(r),
+            d.gamma_opt,
+            d.solve_time_s,
+            g_ref,
+            t_ref,
+            d.gamma_opt / g_ref,
         )
     return rows
 
 
-def endpoint_check(weights: ScheduledWeights) -> dict:
-    """p(ρ_p)/p_p and p(ρ_a)/p_a of R_eu, ω_B, A for both interpolations (1 = exact)."""
-    result = {}
-    for kind in ("normalized", "literal"):
-        sw = replace(weights, interpolation=kind)
-        at_p, at_a = sw.at(sw.rho_p), sw.at(sw.rho_a)
-        result[kind] = {
-            f"{key}_at_rho_{end}_ratio": getattr(val, key) / getattr(ref, key)
-            for key in ("Reu", "wB", "A")
-            for end, val, ref in (("p", at_p, sw.pointing), ("a", at_a, sw.slewing))
-        }
-    return result
-
-
-def weights_summary(weights: ScheduledWeights, rho: np.ndarray) -> dict:
-    """Form, interpolation, steepness and the weights at every synthesis grid point (SI)."""
-    return {
-        "form": WEIGHT_FORM,
-        "interpolation": weights.interpolation,
-        "steepness_per_rad": weights.steepness,
-        "rho_p": weights.rho_p,
-        "rho_a": weights.rho_a,
-        "pointing": weights.pointing.to_dict(),
-        "slewing": weights.slewing.to_dict(),
-        "grid": [{"rho": float(r), **weights.at(r).to_dict()} for r in rho],
-        "endpoint_check": endpoint_check(weights),
-    }
-
-
-def write_summary(out: Path, summary: dict) -> Path:
-    """out/design/summary.json (non-finite numbers as null)."""
-    path = out / "design" / "summary.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(_json_safe(summary), indent=1, ensure_ascii=False))
-    return path
-
-
 def run_design(
-    out: Path,
-    nu_deg_s: float = 0.1,
-    grid_points: int = 20,
-    progress: Progress = print,
-    structure: Structure = DEFAULT_STRUCTURE,
-) -> dict:
-    """Run the design and write every artifact under `out`; returns the summary dict.
+    plant: MagLevPlant | None = None,
+    weights: ScheduledWeights | None = None,
+    settings: DesignSettings = PAPER_DESIGN,
+    lpv: bool = True,
+) -> Design:
+    """Run the design (no file I/O): LTI controllers, frozen grid, certified LPV controller.
 
-    nu_deg_s: LPV rate bound |ρ̇| ≤ ν [deg/s]; grid_points: synthesis grid over [ρ_p, ρ_a];
-    structure: LPV storage structure (design.lpv.DEFAULT_STRUCTURE).
+    plant: default the nominal MagLev plant; weights: default the paper's weights for the
+    plant's τ_max; settings: rate bound, grid, structure, back-off (default the paper's);
+    lpv=False skips the LPV synthesis. Raises SynthesisError when an SDP fails or the LPV
+    controller fails its certificate or checks.
     """
+    plant = NOMINAL_PLANT if plant is None else plant
+    weights = paper_weights(tau_max=plant.tau_max) if weights is None else weights
+    require(isinstance(settings, DesignSettings), "settings", settings, "a DesignSettings")
     require(
-        isinstance(nu_deg_s, int | float) and math.isfinite(nu_deg_s) and nu_deg_s >= 0,
-        "nu_deg_s",
-        nu_deg_s,
-        "a finite number >= 0 [deg/s]",
+        math.isfinite(settings.nu) and settings.nu >= 0,
+        "nu",
+        settings.nu,
+        "a finite rate bound >= 0 [rad/s]",
     )
-    out = Path(out)
     t_start = time.perf_counter()
     times: dict[str, float] = {}
 
     def step(key: str, t0: float) -> None:
         times[key] = time.perf_counter() - t0
-        progress(f"== {key}: {times[key]:.2f} s")
-
-    plant = NOMINAL_PLANT
-    weights = paper_weights()
-    rho = weights.grid(grid_points)
+        log.info("== %s: %.2f s", key, times[key])
 
     t0 = time.perf_counter()
-    progress("== LTI H∞ controllers (LMI, slycot reference)")
-    lti_points = {
-        "hinf_pointing": (weights.pointing, weights.rho_p),
-        "hinf_slewing": (weights.slewing, weights.rho_a),
+    log.info("== LTI H∞ controllers (LMI, slycot reference)")
+    lti = {
+        "hinf_pointing": design_lti(
+            plant, "hinf_pointing", weights.pointing, weights.rho_p, settings.lti_backoff
+        ),
+        "hinf_slewing": design_lti(
+            plant, "hinf_slewing", weights.slewing, weights.rho_a, settings.lti_backoff
+        ),
     }
-    lti, controllers, lti_margins = {}, {}, {}
-    for name, (point, r) in lti_points.items():
-        lti[name], controllers[name], lti_margins[name] = design_lti(
-            plant, name, point, r, out, progress
-        )
     step("lti_synthesis", t0)
 
     t0 = time.perf_counter()
-    progress(f"== frozen grid: LMI vs slycot γ at {rho.size} points")
-    grid = frozen_grid(plant, weights, rho, progress)
+    rho = weights.grid(settings.grid_points)
+    log.info("== frozen grid: LMI vs slycot γ at %d points", rho.size)
+    grid = frozen_grid(plant, weights, rho)
     worst = max(grid, key=lambda row: abs(row["ratio"] - 1.0))
-    progress(f"   worst ratio {worst['ratio']:.5f} at ρ = {worst['rho_deg']:.3f}°")
+    log.info("   worst ratio %.5f at ρ = %.3f°", worst["ratio"], worst["rho_deg"])
     step("frozen_grid", t0)
 
-    t0 = time.perf_counter()
-    progress("== figures")
-    des = out / "design"
-    paths = [
-        figures.plot_weights(weights, des / "weights.png"),
-        figures.plot_schedule(weights, des / "weight_schedule.png", grid_points),
-        figures.plot_loop_shapes(
-            [(n, lti[n].K, p) for n, (p, _) in lti_points.items()],
-            des / "loop_shapes_hinf.png",
-            bounds=[
-                (f"bound {n} (γ = {lti[n].gamma:.3f})", p, lti[n].gamma)
-                for n, (p, _) in lti_points.items()
-            ],
-        ),
-        figures.plot_margins(lti_margins, des / "margins_hinf.png"),
-        figures.plot_gamma_grid(
-            [row["rho_deg"] for row in grid],
-            [row["gamma_lmi"] for row in grid],
-            [row["gamma_slycot"] for row in grid],
-            des / "gamma_grid.png",
-        ),
-    ]
-    step("figures", t0)
-
-    summary = {
-        "schema": SUMMARY_SCHEMA,
-        "units": {"angle": "rad", "torque": "N.m", "frequency": "rad/s", "time": "s"},
-        "plant": plant.to_dict(),
-        "controllers": controllers,
-        "weights": weights_summary(weights, rho),
-        "frozen_grid": grid,
-        "frozen_grid_worst_ratio": worst["ratio"],
-        "lpv_settings": {"nu_deg_s": nu_deg_s, "grid_points": grid_points},
-        "figures": [str(p.relative_to(out)) for p in paths],
-        "times_s": times,
-    }
-    write_summary(out, summary)
-
-    t0 = time.perf_counter()
-    progress(f"== LPV synthesis ({structure}, ν = {nu_deg_s:g} deg/s, {grid_points} grid points)")
-    summary["lpv"] = run_lpv(out, plant, weights, nu_deg_s, grid_points, progress, structure)
-    step("lpv", t0)
-
+    certified = None
+    if lpv:
+        t0 = time.perf_counter()
+        log.info(
+            "== LPV synthesis (%s, ν = %g deg/s, %d grid points)",
+            settings.structure,
+            settings.nu_deg_s,
+            settings.grid_points,
+        )
+        certified = certified_lpv(plant, weights, settings)
+        step("lpv", t0)
     times["total"] = time.perf_counter() - t_start
-    path = write_summary(out, summary)
-    progress(f"== design done in {times['total']:.2f} s → {path}")
-    return _json_safe(summary)
+    log.info("== design done in %.2f s", times["total"])
+    return Design(plant, weights, settings, lti, grid, certified, times)

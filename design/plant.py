@@ -14,12 +14,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ..errors import ParameterError
+
 THRUST_PAIR_N = 30e-6  # thrust of one electrospray thruster pair [N]
 LEVER_ARM_M = 0.21  # lever arm of a thruster pair [m]
-
-
-class ParameterError(ValueError):
-    """An input parameter is outside its allowed range (the message names field and range)."""
 
 
 def require(condition: bool, field: str, value: object, allowed: str) -> None:

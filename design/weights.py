@@ -18,7 +18,7 @@ from typing import Literal
 
 import numpy as np
 
-from design.plant import NOMINAL_PLANT, require, require_positive
+from .plant import NOMINAL_PLANT, require, require_positive
 
 DEG = math.pi / 180.0
 

@@ -9,8 +9,7 @@ import json
 from pathlib import Path
 
 import pytest
-
-from tests.test_fmu_common import write_controllers
+from support import write_controllers
 
 
 @pytest.mark.slow
@@ -19,9 +18,28 @@ def test_benchmarks_run_at_tiny_sizes(tmp_path: Path, capsys: pytest.CaptureFixt
 
     controllers = write_controllers(tmp_path / "controllers")
     out = tmp_path / "results.json"
-    rc = main(["--only", "synthesis,cosim", "--repeats", "1", "--grids", "2", "--nus", "0.1",
-               "--stop", "0.3", "--inprocess-stop", "0.1", "--controllers", str(controllers),
-               "--workdir", str(tmp_path / "work"), "--out", str(out)])
+    rc = main(
+        [
+            "--only",
+            "synthesis,cosim",
+            "--repeats",
+            "1",
+            "--grids",
+            "2",
+            "--nus",
+            "0.1",
+            "--stop",
+            "0.3",
+            "--inprocess-stop",
+            "0.1",
+            "--controllers",
+            str(controllers),
+            "--workdir",
+            str(tmp_path / "work"),
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     res = json.loads(out.read_text())
     assert set(res["synthesis"]["lti"]) == {"pointing", "slewing"}
@@ -38,23 +56,21 @@ def test_benchmarks_run_at_tiny_sizes(tmp_path: Path, capsys: pytest.CaptureFixt
     assert res["table_markdown"] in table
 
 
-def test_main_job_stage_split(monkeypatch: pytest.MonkeyPatch) -> None:
-    """benchmarks.mainjob records run_paper's stages through its `stage` timer."""
-    import cosim.paper as paper
+def test_main_job_stage_split() -> None:
+    """benchmarks.mainjob records run_paper's stages from the job's stage log records."""
     from benchmarks import mainjob, report
+    from maglev_lpv.paper.job import stage
 
     def fake_run_paper(out: Path) -> Path:
         times: dict[str, float] = {}
         for key in ("design", "FMUs"):
-            with paper.stage(key, key, times):
+            with stage(key, key, times):
                 pass
         return Path(out) / "report.md"
 
-    monkeypatch.setattr(paper, "run_paper", fake_run_paper)
-    res = mainjob.run(repeats=2)
+    res = mainjob.run(repeats=2, run_paper=fake_run_paper)
     assert res["total_s"]["n"] == 2
     assert set(res["stages_s"]) == {"design", "FMUs"}
-    assert paper.stage.__name__ == "stage" and paper.stage.__module__ == "cosim.paper"
     assert "main job" in report.markdown({"paper": res})
 
 

@@ -1,39 +1,27 @@
 """The fmpy master with the real FMUs (built once per session from hand-made controller tables)."""
 
+import dataclasses
 import json
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+from maglev_lpv.cosim.inprocess import control_law, simulate_inprocess
+from maglev_lpv.cosim.master import CoSimulation, FmuError, parameter_starts
+from maglev_lpv.cosim.metrics import METRIC_KEYS
+from maglev_lpv.cosim.scenario import SCENARIO_DIR, load_scenario, parse_scenario
+from maglev_lpv.cosim.trajectory import COLUMNS
+from maglev_lpv.design.artifacts import read_controller
 
-from cosim.cli import main
-from cosim.examples import lead_lag_table, scheduled_table
-from cosim.inprocess import control_law, simulate_inprocess
-from cosim.master import CoSimulation, FmuError, parameter_starts
-from cosim.metrics import METRIC_KEYS
-from cosim.run import reference_parameters, simulate_scenario_file
-from cosim.scenario import SCENARIO_DIR, load_scenario, parse_scenario
-from cosim.trajectory import COLUMNS
-from design.artifacts import read_controller
-
-
-def write_controllers(folder: Path) -> Path:
-    """Example controller JSON files under the names the FMU builder expects."""
-    lead_lag_table(wc=0.2, name="hinf_pointing").write(folder / "hinf_pointing.json")
-    lead_lag_table(wc=0.1, name="hinf_slewing").write(folder / "hinf_slewing.json")
-    scheduled_table().write(folder / "lpv.json")
-    return folder
+import maglev_lpv
+from maglev_lpv.cli import main
 
 
 @pytest.fixture(scope="session")
-def fmus(tmp_path_factory) -> Path:
-    """Folder with controllers/ (example tables) and fmus/ (all six FMUs built from them)."""
-    from fmu_src.build import build_all
-
-    root = tmp_path_factory.mktemp("cosim_fmus")
-    build_all(write_controllers(root / "controllers"), root / "fmus")
-    return root
+def fmus(built) -> Path:
+    """Folder with controllers/ (the test tables) and fmus/ (the session's six FMUs)."""
+    return built.root
 
 
 @pytest.fixture(scope="module")
@@ -44,18 +32,18 @@ def sim(fmus):
 
 def in_process_law(fmus: Path, controller: str, h: float):
     """The in-process counterpart of a controller FMU (switching: the FMU's default settings)."""
-    tables = {name: read_controller(fmus / "controllers" / f"{name}.json")
-              for name in ("lpv", "hinf_pointing", "hinf_slewing")}
+    tables = {
+        name: read_controller(fmus / "controllers" / f"{name}.json")
+        for name in ("lpv", "hinf_pointing", "hinf_slewing")
+    }
     switching = parameter_starts(fmus / "fmus" / "SwitchingController.fmu")
     return control_law(controller, tables, h, switching)
 
 
 def cosimulate(sim: CoSimulation, scenario, controller: str, **params):
-    from cosim.scenario import CONTROLLER_FMUS
-
-    return sim.run(CONTROLLER_FMUS[controller], scenario.n_steps, scenario.step,
-                   scenario.plant_parameters(), reference_parameters(scenario.reference),
-                   params or None)
+    if params:
+        scenario = dataclasses.replace(scenario, controller_parameters={controller: params})
+    return sim.run(scenario, controller)
 
 
 PAPER_RAMPS = ["paper_ramp_nominal", "paper_ramp_1p6"]
@@ -87,13 +75,11 @@ def test_cosimulation_matches_the_inprocess_simulation(sim, fmus, scenario_name)
 
 @pytest.fixture(scope="session")
 def designed(tmp_path_factory) -> Path:
-    """Folder with the real design (design.pipeline.run_design, the paper's settings) and FMUs."""
-    pipeline = pytest.importorskip("design.pipeline")
-    from fmu_src.build import build_all
-
+    """Folder with the real design (maglev_lpv.design(), the paper's settings) and FMUs."""
     root = tmp_path_factory.mktemp("cosim_design")
-    pipeline.run_design(root, nu_deg_s=0.1, grid_points=20, progress=lambda _m: None)
-    build_all(root / "controllers", root / "fmus")
+    design = maglev_lpv.design()
+    design.write(root)
+    maglev_lpv.build_fmus(design, root / "fmus")
     return root
 
 
@@ -108,11 +94,21 @@ def test_cosimulation_matches_the_inprocess_simulation_with_the_design(designed)
 
 
 def short(stop: float = 30.0, **plant) -> object:
-    return parse_scenario({
-        "controllers": ["lpv", "switching"], "stop_time_s": stop, "step_s": 0.1,
-        "reference": {"profile": "ramp", "start_time_s": 5.0, "rate_deg_s": 1.0, "final_deg": 20},
-        "plant": plant,
-    }, "short")
+    return parse_scenario(
+        {
+            "controllers": ["lpv", "switching"],
+            "stop_time_s": stop,
+            "step_s": 0.1,
+            "reference": {
+                "profile": "ramp",
+                "start_time_s": 5.0,
+                "rate_deg_s": 1.0,
+                "final_deg": 20,
+            },
+            "plant": plant,
+        },
+        "short",
+    )
 
 
 def test_reused_instances_reproduce_a_run_exactly(sim):
@@ -132,8 +128,10 @@ def test_parameters_reach_the_fmus(sim):
 
 
 def test_unknown_parameter_and_missing_fmu_fail_clearly(sim, tmp_path):
-    with pytest.raises(FmuError, match="parameter 'nope' does not exist in SwitchingController.fmu"
-                                       ": allowed .*rho_switch"):
+    with pytest.raises(
+        FmuError,
+        match="parameter 'nope' does not exist in SwitchingController.fmu: allowed .*rho_switch",
+    ):
         cosimulate(sim, short(), "switching", nope=1.0)
     with pytest.raises(FmuError, match="FMU not found: .*MagLevPlant.fmu"):
         CoSimulation(tmp_path).slave("MagLevPlant")
@@ -141,10 +139,9 @@ def test_unknown_parameter_and_missing_fmu_fail_clearly(sim, tmp_path):
 
 def test_a_failing_fmu_stops_the_run_clearly_and_the_instance_recovers(sim):
     scenario = short()
-    bad = {**scenario.plant_parameters(), "J": -1.0}
-    with pytest.raises(FmuError, match=r"MagLevPlant: doStep\(t = 0 s, h = 0.1 s\) failed"):
-        sim.run("LpvController", 10, 0.1, bad, reference_parameters(scenario.reference))
-    assert np.all(np.isfinite(cosimulate(sim, scenario, "lpv").theta))
+    with pytest.raises(FmuError, match=r"SwitchingController: doStep\(t = 0 s, h = 0.1 s\) failed"):
+        cosimulate(sim, scenario, "switching", rho_switch=-1.0)
+    assert np.all(np.isfinite(cosimulate(sim, scenario, "switching").theta))
 
 
 def test_simulate_command_writes_csv_and_metrics(fmus, tmp_path, capsys):
@@ -156,14 +153,17 @@ def test_simulate_command_writes_csv_and_metrics(fmus, tmp_path, capsys):
     )
     out = tmp_path / "runs"
     assert main(["simulate", str(path), "--fmus", str(fmus / "fmus"), "--out", str(out)]) == 0
-    assert "[quick] lpv: 200 steps" in capsys.readouterr().out
+    assert "[quick] lpv: 200 steps" in capsys.readouterr().err
     entries = json.loads((out / "metrics.json").read_text())
-    assert [(e["scenario"], e["controller"]) for e in entries] == [("quick", "lpv"),
-                                                                  ("quick", "hinf_pointing")]
+    assert [(e["scenario"], e["controller"]) for e in entries] == [
+        ("quick", "lpv"),
+        ("quick", "hinf_pointing"),
+    ]
     for e in entries:
         assert list(e) == ["scenario", "controller", "csv", "disturbance_scale", *METRIC_KEYS]
         assert e["disturbance_scale"] == 1.6
         lines = (out / e["csv"]).read_text().splitlines()
         assert lines[0] == ",".join(COLUMNS) and len(lines) == 202
-    simulate_scenario_file(path, fmus / "fmus", out)  # again: entries replaced, not duplicated
+    assert main(["simulate", str(path), "--fmus", str(fmus / "fmus"), "--out", str(out)]) == 0
+    # again: entries replaced, not duplicated
     assert len(json.loads((out / "metrics.json").read_text())) == 2

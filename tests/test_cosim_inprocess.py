@@ -4,9 +4,8 @@ import math
 
 import numpy as np
 import pytest
-
-from cosim.examples import lead_lag_table, scheduled_table
-from cosim.inprocess import (
+from maglev_lpv.cosim.examples import lead_lag_table, scheduled_table
+from maglev_lpv.cosim.inprocess import (
     SampledController,
     SwitchedController,
     plant_step,
@@ -14,18 +13,27 @@ from cosim.inprocess import (
     simulate_inprocess,
     zoh,
 )
-from cosim.metrics import compute_metrics
-from cosim.scenario import parse_scenario
-from design.artifacts import ControllerTable
-from design.plant import MagLevPlant
+from maglev_lpv.cosim.metrics import compute_metrics
+from maglev_lpv.cosim.scenario import parse_scenario
+from maglev_lpv.design.artifacts import ControllerTable
+from maglev_lpv.design.plant import MagLevPlant
 
 
 def small_slew(step: float = 0.1, stop: float = 400.0):
-    return parse_scenario({
-        "controllers": ["lpv"], "stop_time_s": stop, "step_s": step,
-        "reference": {"profile": "ramp", "start_time_s": 20.0, "rate_deg_s": 1.0,
-                      "final_deg": 10.0},
-    }, "small")
+    return parse_scenario(
+        {
+            "controllers": ["lpv"],
+            "stop_time_s": stop,
+            "step_s": step,
+            "reference": {
+                "profile": "ramp",
+                "start_time_s": 20.0,
+                "rate_deg_s": 1.0,
+                "final_deg": 10.0,
+            },
+        },
+        "small",
+    )
 
 
 def test_plant_step_matches_constant_acceleration():
@@ -74,8 +82,9 @@ def test_sampled_controller_state_update_then_output():
 
 
 def test_switched_controller_modes_and_bumpless_transfer():
-    law = SwitchedController(pi_table("slew", 2.0), pi_table("point", 10.0), 0.5,
-                             rho_switch=0.1, rho_hysteresis=0.05)
+    law = SwitchedController(
+        pi_table("slew", 2.0), pi_table("point", 10.0), 0.5, rho_switch=0.1, rho_hysteresis=0.05
+    )
     law.reset()
     tau0, rho0 = law.step(1.0, 1.0, 0.5)  # ρ = 0.5: slewing, τ = 0.5·0.5 + 2·0.5
     assert (law.mode, rho0, tau0) == (0, 0.5, pytest.approx(1.25))

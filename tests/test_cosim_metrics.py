@@ -4,8 +4,7 @@ import math
 
 import numpy as np
 import pytest
-
-from cosim.metrics import (
+from maglev_lpv.cosim.metrics import (
     METRIC_KEYS,
     compute_metrics,
     first_reach_time,
@@ -13,19 +12,28 @@ from cosim.metrics import (
     saturation_intervals,
     settle_time,
 )
-from cosim.trajectory import Trajectory
-from design.plant import LEVER_ARM_M
+from maglev_lpv.cosim.trajectory import Trajectory
+from maglev_lpv.design.plant import LEVER_ARM_M
 
 DEG = math.radians(1.0)
 
 
-def synthetic(theta_deg: np.ndarray, time: np.ndarray, tau_cmd: np.ndarray | None = None,
-              tau_max: float = 1.0) -> Trajectory:
+def synthetic(
+    theta_deg: np.ndarray, time: np.ndarray, tau_cmd: np.ndarray | None = None, tau_max: float = 1.0
+) -> Trajectory:
     """A trajectory with the given θ [deg] and τ_cmd (τ_applied = τ_cmd clipped)."""
     n = time.size
     tau_cmd = np.zeros(n) if tau_cmd is None else tau_cmd
-    return Trajectory(time, np.zeros(n), np.radians(theta_deg), np.zeros(n), tau_cmd,
-                      np.clip(tau_cmd, -tau_max, tau_max), np.zeros(n), np.zeros(n))
+    return Trajectory(
+        time,
+        np.zeros(n),
+        np.radians(theta_deg),
+        np.zeros(n),
+        tau_cmd,
+        np.clip(tau_cmd, -tau_max, tau_max),
+        np.zeros(n),
+        np.zeros(n),
+    )
 
 
 def test_first_reach_interpolates_the_crossing():

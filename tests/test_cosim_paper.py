@@ -4,19 +4,19 @@ design stage."""
 import dataclasses
 import json
 import math
-import sys
-import types
 from pathlib import Path
 
 import pytest
+from maglev_lpv.cosim.examples import lead_lag_table, scheduled_table
+from maglev_lpv.cosim.inprocess import control_law, simulate_inprocess
+from maglev_lpv.cosim.metrics import compute_metrics
+from maglev_lpv.cosim.run import Run
+from maglev_lpv.cosim.scenario import SCENARIO_DIR, load_scenario
 
-import design
-from cosim.examples import lead_lag_table, scheduled_table
-from cosim.inprocess import control_law, simulate_inprocess
-from cosim.metrics import compute_metrics
-from cosim.paper import HIGH, NOMINAL, PAPER_NUMBERS, plot_figures, run_paper, write_report
-from cosim.run import Run
-from cosim.scenario import SCENARIO_DIR, load_scenario
+from maglev_lpv.paper.figures import plot_figures
+from maglev_lpv.paper.job import run_paper
+from maglev_lpv.paper.numbers import HIGH, NOMINAL, PAPER_NUMBERS
+from maglev_lpv.paper.report import write_report
 
 TABLES = {
     "hinf_pointing": lead_lag_table(wc=0.2, name="hinf_pointing"),
@@ -25,17 +25,25 @@ TABLES = {
 }
 
 
-SWITCHING = {"rho_switch": math.radians(5.0), "rho_hysteresis": math.radians(1.0)}
+SWITCHING = {"rho_switch": math.radians(15.0), "rho_hysteresis": math.radians(1.0)}
+SUMMARY = {
+    "controllers": {
+        "hinf_pointing": {"gamma": 0.98, "gamma_opt": 0.96, "min_pm_deg": 50.0, "min_gm_db": 20.0}
+    },
+    "lpv": {"gamma": 1.0, "dense_grid": {"min_pm_deg": 45.5, "min_gm_db": 14.25}},
+    "lpv_settings": {"nu_deg_s": 0.1, "grid_points": 20},
+}
 
 
-def fake_design(out: Path, nu_deg_s: float = 0.1, grid_points: int = 20) -> None:
-    """Stand-in for design.pipeline.run_design: example tables and a summary with margins."""
-    for name, table in TABLES.items():
-        table.write(Path(out) / "controllers" / f"{name}.json")
-    summary = {"controllers": {"hinf_pointing": {"min_pm_deg": 50.0, "min_gm_db": 20.0}},
-               "lpv": {"min_pm_deg": 45.5, "min_gm_db": 14.25}}
-    (Path(out) / "design").mkdir(parents=True, exist_ok=True)
-    (Path(out) / "design" / "summary.json").write_text(json.dumps(summary))
+class FakeDesign:
+    """Stand-in for maglev_lpv.design(): example tables and a summary with margins."""
+
+    def write(self, out: Path) -> None:
+        for name, table in TABLES.items():
+            table.write(Path(out) / "controllers" / f"{name}.json")
+
+    def summary(self) -> dict:
+        return SUMMARY
 
 
 def short_runs(stop: float = 60.0) -> dict[tuple[str, str], Run]:
@@ -51,18 +59,17 @@ def short_runs(stop: float = 60.0) -> dict[tuple[str, str], Run]:
 
 
 def test_report_has_the_paper_numbers_beside_ours(tmp_path):
-    fake_design(tmp_path)
     runs = short_runs()
     figures = plot_figures(runs, tmp_path)
     assert [p.name for p in figures] == ["fig_theta.png", "fig_torque.png", "fig_rho.png"]
     assert all(p.stat().st_size > 10_000 for p in figures)
-    text = write_report(tmp_path, runs, {"design": 1.0}).read_text()
-    assert "| LPV: smallest phase margin over ρ | 44.03° | 45.50° (summary.json); " in text, text
-    assert "| 13.15 dB | 14.25 dB (summary.json); " in text
-    assert "(lpv.json, 5 frozen ρ)" in text
-    assert "| pointing H∞: smallest phase margin | not stated | 50.00° (summary.json) |" in text
+    text = write_report(tmp_path, runs, {"design": 1.0}, SUMMARY).read_text()
+    assert "| LPV: smallest phase margin over ρ | 44.03° | 45.50° |" in text, text
+    assert "| 13.15 dB | 14.25 dB |" in text
+    assert "| pointing H∞: smallest phase margin | not stated | 50.00° |" in text
     assert "| slewing H∞: smallest phase margin | not stated | — |" in text
-    assert "| γ LPV | not stated | 1 |" in text
+    assert "| γ LPV | not stated | 1.0000 |" in text
+    assert "| γ pointing H∞ | not stated | 0.9800 (γ_opt 0.96) |" in text
     for p in PAPER_NUMBERS:
         assert p.paper in text
     assert "| nominal | LPV | first reaches θ_final | 225 s | never |" in text
@@ -71,19 +78,16 @@ def test_report_has_the_paper_numbers_beside_ours(tmp_path):
 
 def test_report_tolerates_missing_design_results(tmp_path):
     runs = short_runs(10.0)
-    text = write_report(tmp_path, runs, {}).read_text()
+    text = write_report(tmp_path, runs, {}, {}).read_text()
     assert "| γ LPV | not stated | — |" in text and "| 44.03° | — |" in text
 
 
 @pytest.mark.slow
-def test_run_paper_whole_chain(tmp_path, monkeypatch, capsys):
+def test_run_paper_whole_chain(tmp_path, caplog):
     """design (stand-in) → FMUs → every shipped scenario → figures → report."""
-    stand_in = types.SimpleNamespace(run_design=fake_design)
-    monkeypatch.setitem(sys.modules, "design.pipeline", stand_in)
-    monkeypatch.setattr(design, "pipeline", stand_in, raising=False)
-    report = run_paper(tmp_path)
-    out = capsys.readouterr().out
-    assert "== FMUs: done in" in out and "[paper_ramp_1p6] switching:" in out
+    with caplog.at_level("INFO", logger="maglev_lpv"):
+        report = run_paper(tmp_path, make_design=FakeDesign)
+    assert "== FMUs: done in" in caplog.text and "[paper_ramp_1p6] switching:" in caplog.text
     entries = json.loads((tmp_path / "runs" / "metrics.json").read_text())
     shipped = sorted(SCENARIO_DIR.glob("*.toml"))
     assert len(entries) == sum(len(load_scenario(p).controllers) for p in shipped)

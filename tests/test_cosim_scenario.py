@@ -3,8 +3,12 @@
 import math
 
 import pytest
-
-from cosim.scenario import ScenarioError, load_scenario, parse_scenario, shipped_scenarios
+from maglev_lpv.cosim.scenario import (
+    ScenarioError,
+    load_scenario,
+    parse_scenario,
+    shipped_scenarios,
+)
 
 VALID = {
     "controllers": ["lpv"],
@@ -27,8 +31,13 @@ def with_(path: str, value: object) -> dict:
 
 def test_shipped_scenarios_load():
     names = {p.stem for p in shipped_scenarios()}
-    assert {"paper_ramp_nominal", "paper_ramp_1p6", "step_slew", "small_slew_10deg",
-            "pointing_disturbance"} <= names
+    assert {
+        "paper_ramp_nominal",
+        "paper_ramp_1p6",
+        "step_slew",
+        "small_slew_10deg",
+        "pointing_disturbance",
+    } <= names
     for path in shipped_scenarios():
         assert load_scenario(path).controllers
     paper = load_scenario(next(p for p in shipped_scenarios() if p.stem == "paper_ramp_1p6"))
@@ -62,8 +71,11 @@ def test_reference_profiles():
         ("plant.inertia", 1.0, "unknown key [plant] 'inertia': allowed keys are J, tau_max"),
         ("plant.J", -1.0, "plant.J = -1.0 is invalid: allowed a finite number > 0"),
         ("controller_parameters.pid", {}, "unknown key [controller_parameters] 'pid'"),
-        ("controller_parameters.switching", {"rho_switch": "x"},
-         "controller_parameters.switching.rho_switch = 'x' is invalid"),
+        (
+            "controller_parameters.switching",
+            {"rho_switch": "x"},
+            "controller_parameters.switching.rho_switch = 'x' is invalid",
+        ),
     ],
 )
 def test_invalid_scenarios_name_key_and_allowed_values(path, value, message):
@@ -86,7 +98,7 @@ def test_missing_reference_and_bad_toml(tmp_path):
 
 
 def test_cli_reports_bad_scenario_without_traceback(tmp_path, capsys):
-    from cosim.cli import main
+    from maglev_lpv.cli import main
 
     bad = tmp_path / "bad.toml"
     bad.write_text('controllers = ["lpv"]\nstop_time_s = -1\n[reference]\nfinal_deg = 10\n')

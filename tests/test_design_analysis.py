@@ -4,8 +4,7 @@ import math
 
 import numpy as np
 import pytest
-
-from design.analysis import (
+from maglev_lpv.design.analysis import (
     BLOCKS,
     MARGIN_GRID,
     four_block,
@@ -13,10 +12,10 @@ from design.analysis import (
     loop_shapes,
     margins,
 )
-from design.genplant import generalized_plant
-from design.hinf import closed_loop, slycot_hinfsyn, synthesize_lti
-from design.plant import NOMINAL_PLANT, MagLevPlant
-from design.weights import pointing_point, slewing_point
+from maglev_lpv.design.genplant import generalized_plant
+from maglev_lpv.design.hinf import closed_loop, slycot_hinfsyn, synthesize_lti
+from maglev_lpv.design.plant import NOMINAL_PLANT, MagLevPlant
+from maglev_lpv.design.weights import pointing_point, slewing_point
 
 POINTS = {"pointing": pointing_point(), "slewing": slewing_point()}
 

@@ -4,10 +4,9 @@ import math
 
 import numpy as np
 import pytest
-
-from design.analysis import feedback_poles
-from design.genplant import generalized_plant
-from design.hinf import (
+from maglev_lpv.design.analysis import feedback_poles
+from maglev_lpv.design.genplant import generalized_plant
+from maglev_lpv.design.hinf import (
     STORAGE_BOUND,
     closed_loop,
     design_scaling,
@@ -16,9 +15,9 @@ from design.hinf import (
     synthesize_lti,
     verify_controller,
 )
-from design.lmi import SynthesisError, check_lmis, solve_lmis
-from design.plant import NOMINAL_PLANT
-from design.weights import paper_weights, pointing_point, slewing_point
+from maglev_lpv.design.lmi import SynthesisError, check_lmis, solve_lmis
+from maglev_lpv.design.plant import NOMINAL_PLANT
+from maglev_lpv.design.weights import paper_weights, pointing_point, slewing_point
 
 POINTS = {"pointing": pointing_point(), "slewing": slewing_point()}
 GRID = paper_weights().grid(20)

@@ -1,15 +1,20 @@
-"""run_design: controller files in the schema, summary.json keys, figures, the LPV step."""
+"""run_design and Design.write: controller files in the schema, summary.json keys, figures."""
 
+import dataclasses
 import json
 
+import control as ct
 import numpy as np
 import pytest
+from maglev_lpv.design.analysis import feedback_poles
+from maglev_lpv.design.artifacts import SCHEMA, read_controller
+from maglev_lpv.design.pipeline import run_design
+from maglev_lpv.design.plant import NOMINAL_PLANT
+from maglev_lpv.design.settings import PAPER_DESIGN
+from maglev_lpv.design.weights import paper_weights
 
-from design.analysis import feedback_poles
-from design.artifacts import SCHEMA, read_controller
-from design.pipeline import run_design
-from design.plant import NOMINAL_PLANT, ParameterError
-from design.weights import paper_weights
+import maglev_lpv
+from maglev_lpv.errors import ParameterError
 
 GRID_POINTS = 3
 NU_DEG_S = 0.1
@@ -27,27 +32,19 @@ CONTROLLER_KEYS = {
 
 @pytest.fixture(scope="module")
 def design_run(tmp_path_factory):
-    """One run_design with a stand-in LPV step whose calls are recorded (tests/test_lpv.py
-    covers the real one)."""
+    """One run_design without the LPV step on a 3-point frozen grid (tests/test_lpv.py covers
+    the LPV step), written by Design.write."""
     out = tmp_path_factory.mktemp("design")
-    calls = []
-
-    def run_lpv(out_, plant, weights, nu_deg_s, grid_points, progress, structure):
-        calls.append((out_, plant, weights, nu_deg_s, grid_points))
-        return {"min_pm_deg": 44.0, "min_gm_db": 13.0}
-
-    messages = []
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr("design.pipeline.run_lpv", run_lpv)
-        summary = run_design(
-            out, nu_deg_s=NU_DEG_S, grid_points=GRID_POINTS, progress=messages.append
-        )
-    return out, summary, calls, messages
+    settings = dataclasses.replace(PAPER_DESIGN, grid_points=GRID_POINTS)
+    design = run_design(settings=settings, lpv=False)
+    design.write(out)
+    summary = json.loads((out / "design" / "summary.json").read_text())
+    return out, summary, design
 
 
 @pytest.mark.slow
 def test_controller_files_in_schema(design_run):
-    out, summary, _, _ = design_run
+    out, summary, _ = design_run
     w = paper_weights()
     for name, rho in (("hinf_pointing", w.rho_p), ("hinf_slewing", w.rho_a)):
         path = out / "controllers" / f"{name}.json"
@@ -69,9 +66,8 @@ def test_controller_files_in_schema(design_run):
 
 @pytest.mark.slow
 def test_summary_keys(design_run):
-    out, summary, _, _ = design_run
-    on_disk = json.loads((out / "design" / "summary.json").read_text())
-    assert on_disk == summary
+    out, summary, _ = design_run
+    on_disk = summary
     assert on_disk["plant"] == NOMINAL_PLANT.to_dict()
     for name in ("hinf_pointing", "hinf_slewing"):
         entry = on_disk["controllers"][name]
@@ -96,7 +92,7 @@ def test_summary_keys(design_run):
 
 @pytest.mark.slow
 def test_figures_written(design_run):
-    out, summary, _, _ = design_run
+    out, summary, _ = design_run
     assert len(summary["figures"]) >= 4
     for rel in summary["figures"]:
         data = (out / rel).read_bytes()
@@ -104,25 +100,26 @@ def test_figures_written(design_run):
 
 
 @pytest.mark.slow
-def test_lpv_hook_called_and_merged(design_run):
-    out, summary, calls, messages = design_run
-    assert len(calls) == 1
-    out_, plant, weights, nu, grid = calls[0]
-    assert (out_, plant, nu, grid) == (out, NOMINAL_PLANT, NU_DEG_S, GRID_POINTS)
-    assert weights == paper_weights()
-    assert summary["lpv"] == {"min_pm_deg": 44.0, "min_gm_db": 13.0}
-    assert any("LPV" in m for m in messages)
+def test_design_object_without_lpv(design_run):
+    out, summary, design = design_run
+    assert "lpv" not in summary and not (out / "controllers" / "lpv.json").exists()
+    assert set(design.controllers) == {"hinf_pointing", "hinf_slewing"}
+    K = design.statespace("hinf_pointing")
+    assert isinstance(K, ct.StateSpace) and K.ninputs == K.noutputs == 1
+    np.testing.assert_array_equal(K.A, design.controllers["hinf_pointing"].A[0])
+    with pytest.raises(ParameterError, match="controller = 'lpv' is invalid"):
+        design.statespace("lpv")
 
 
 @pytest.mark.parametrize(
     ("kwargs", "field"),
     [
-        ({"nu_deg_s": float("nan")}, "nu_deg_s"),
-        ({"nu_deg_s": -0.1}, "nu_deg_s"),
-        ({"grid_points": 0}, "grid points"),
+        ({"nu": float("nan")}, "nu"),
+        ({"nu": -0.1}, "nu"),
+        ({"grid": 0}, "grid"),
+        ({"backoff": 0.9}, "backoff"),
     ],
 )
-def test_bad_arguments_rejected(tmp_path, kwargs, field):
+def test_bad_arguments_rejected(kwargs, field):
     with pytest.raises(ParameterError, match=field):
-        run_design(tmp_path, progress=lambda _m: None, **kwargs)
-    assert not (tmp_path / "controllers").exists()
+        maglev_lpv.design(**kwargs)

@@ -5,9 +5,14 @@ import re
 from dataclasses import replace
 
 import pytest
-
-from design.plant import MagLevPlant, ParameterError
-from design.weights import DEG, ScheduledWeights, paper_weights, pointing_point, slewing_point
+from maglev_lpv.design.plant import MagLevPlant, ParameterError
+from maglev_lpv.design.weights import (
+    DEG,
+    ScheduledWeights,
+    paper_weights,
+    pointing_point,
+    slewing_point,
+)
 
 NAN = float("nan")
 

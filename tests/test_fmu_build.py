@@ -12,13 +12,16 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 from lxml import etree
+from maglev_lpv.design.plant import NOMINAL_PLANT
+from maglev_lpv.fmu_src.build import build_fmu, build_fmus, fmu_specs
+from support import ALL_FMUS, write_controllers
 
-from design.plant import NOMINAL_PLANT
-from fmu_src.build import build_all, build_fmu, fmu_specs
-from tests import test_fmu_common as common
-from tests.test_fmu_common import ALL_FMUS, write_controllers
 
-fmus = common.fmus  # the session fixture (the build is cached per process)
+@pytest.fixture(scope="session")
+def fmus(built):
+    """{model name: .fmu path} of the session's six FMUs."""
+    return built.paths
+
 
 FMI2_XSD = Path(fmpy.__file__).parent / "schema" / "fmi2" / "fmi2ModelDescription.xsd"
 
@@ -62,8 +65,9 @@ def test_model_description_content(fmus: dict[str, Path], name: str) -> None:
 
 
 @pytest.mark.parametrize("name", ALL_FMUS)
-def test_outputs_have_no_direct_feedthrough_except_tau_applied(fmus: dict[str, Path],
-                                                               name: str) -> None:
+def test_outputs_have_no_direct_feedthrough_except_tau_applied(
+    fmus: dict[str, Path], name: str
+) -> None:
     md = read_model_description(str(fmus[name]))
     deps = {u.variable.name: [d.name for d in u.dependencies] for u in md.outputs}
     expected = {"tau_applied": ["tau_cmd"]} if name == "MagLevPlant" else {}
@@ -75,8 +79,12 @@ def test_controller_io(fmus: dict[str, Path]) -> None:
         md = read_model_description(str(fmus[name]))
         io = {v.name: v.causality for v in md.modelVariables if v.causality != "parameter"}
         outputs = {"tau_cmd", "rho"} | ({"mode"} if name == "SwitchingController" else set())
-        assert io == {"theta_ref": "input", "theta_final": "input", "theta": "input",
-                      **dict.fromkeys(outputs, "output")}
+        assert io == {
+            "theta_ref": "input",
+            "theta_final": "input",
+            "theta": "input",
+            **dict.fromkeys(outputs, "output"),
+        }
 
 
 def test_resources_and_unique_module_names(fmus: dict[str, Path]) -> None:
@@ -97,25 +105,30 @@ def test_resources_and_unique_module_names(fmus: dict[str, Path]) -> None:
 def test_plant_defaults_come_from_design_plant(fmus: dict[str, Path]) -> None:
     with zipfile.ZipFile(fmus["MagLevPlant"]) as zf:
         assert json.loads(zf.read("resources/parameters.json")) == NOMINAL_PLANT.to_dict()
-    start = {v.name: v.start for v in read_model_description(str(fmus["MagLevPlant"]))
-             .modelVariables}
+    start = {
+        v.name: v.start for v in read_model_description(str(fmus["MagLevPlant"])).modelVariables
+    }
     for key, value in NOMINAL_PLANT.to_dict().items():
         assert float(start[key]) == pytest.approx(value, rel=1e-15)
 
 
 def test_controller_json_travels_in_the_resources(fmus: dict[str, Path]) -> None:
-    expected = {"LpvController": ["lpv.json"], "SwitchingController":
-                ["hinf_pointing.json", "hinf_slewing.json"]}
+    expected = {
+        "LpvController": ["lpv.json"],
+        "SwitchingController": ["hinf_pointing.json", "hinf_slewing.json"],
+    }
     for name in ALL_FMUS[1:5]:
         with zipfile.ZipFile(fmus[name]) as zf:
-            jsons = sorted(Path(f).name for f in zf.namelist()
-                           if f.endswith(".json") and "parameters" not in f)
+            jsons = sorted(
+                Path(f).name for f in zf.namelist() if f.endswith(".json") and "parameters" not in f
+            )
         assert jsons == expected.get(name, [f"hinf_{name[4:-10].lower()}.json"])
 
 
-def test_missing_lpv_is_skipped_with_a_message(tmp_path: Path, capsys) -> None:
-    built = build_all(write_controllers(tmp_path / "c", lpv=False), tmp_path / "f")
-    out = capsys.readouterr().out
+def test_missing_lpv_is_skipped_with_a_message(tmp_path: Path, caplog) -> None:
+    with caplog.at_level("INFO", logger="maglev_lpv"):
+        built = build_fmus(write_controllers(tmp_path / "c", lpv=False), tmp_path / "f")
+    out = caplog.text
     assert "LpvController" not in built and len(built) == 5
     assert "skipping LpvController: lpv.json not found" in out
     assert out.count("built ") == 5
@@ -124,7 +137,7 @@ def test_missing_lpv_is_skipped_with_a_message(tmp_path: Path, capsys) -> None:
 def test_missing_hinf_file_is_a_clear_error(tmp_path: Path) -> None:
     (tmp_path / "c").mkdir()
     with pytest.raises(FileNotFoundError, match="hinf_pointing.json, hinf_slewing.json"):
-        build_all(tmp_path / "c", tmp_path / "f")
+        build_fmus(tmp_path / "c", tmp_path / "f")
 
 
 def test_build_leaves_no_slave_modules_in_the_process(tmp_path: Path) -> None:

@@ -9,17 +9,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy import linalg, signal
+from support import LPV_RHO, Fmu, lead_lag, lead_lag_lag, lpv_systems, table
 
-from tests import test_fmu_common as common
-from tests.test_fmu_common import LPV_RHO, Fmu, lead_lag, lead_lag_lag, lpv_systems, table
 
-fmus, open_fmu = common.fmus, common.open_fmu
+@pytest.fixture(scope="session")
+def fmus(built):
+    """{model name: .fmu path} of the session's six FMUs."""
+    return built.paths
+
 
 Inputs = Callable[[float], dict[str, float]]
 
 
-def run(ctrl: Fmu, inputs: Inputs, steps: list[float], outputs=("tau_cmd", "rho"),
-        **params: float) -> dict[str, np.ndarray]:
+def run(
+    ctrl: Fmu, inputs: Inputs, steps: list[float], outputs=("tau_cmd", "rho"), **params: float
+) -> dict[str, np.ndarray]:
     """Initialize with inputs(0), then set inputs(t) and step; outputs at every point."""
     ctrl.init(**params, **inputs(0.0))
     t, out = [0.0], {n: [ctrl.get(n)] for n in outputs}
@@ -32,8 +36,9 @@ def run(ctrl: Fmu, inputs: Inputs, steps: list[float], outputs=("tau_cmd", "rho"
     return {"t": np.array(t), **{n: np.array(v) for n, v in out.items()}}
 
 
-def lsim(sys: signal.StateSpace, e: Callable[[np.ndarray], np.ndarray], t: np.ndarray,
-         fine: int = 1) -> np.ndarray:
+def lsim(
+    sys: signal.StateSpace, e: Callable[[np.ndarray], np.ndarray], t: np.ndarray, fine: int = 1
+) -> np.ndarray:
     """Continuous-time response to e(t) at the times t (input sampled `fine` times finer)."""
     tf = np.linspace(t[0], t[-1], (len(t) - 1) * fine + 1)
     _, y, _ = signal.lsim(sys, e(tf), tf)
@@ -57,10 +62,13 @@ VARIABLE_STEPS = [0.05] * 20 + [0.2] * 10 + [0.013] * 7 + [0.5] * 6
 
 
 @pytest.mark.parametrize("steps", [[0.1] * 60, VARIABLE_STEPS], ids=["fixed", "variable"])
-@pytest.mark.parametrize(("name", "design"), [("HinfPointingController", lead_lag_lag),
-                                              ("HinfSlewingController", lead_lag)])
-def test_step_response_equals_continuous_controller(fmus: dict[str, Path], open_fmu, name: str,
-                                                    design, steps: list[float]) -> None:
+@pytest.mark.parametrize(
+    ("name", "design"),
+    [("HinfPointingController", lead_lag_lag), ("HinfSlewingController", lead_lag)],
+)
+def test_step_response_equals_continuous_controller(
+    fmus: dict[str, Path], open_fmu, name: str, design, steps: list[float]
+) -> None:
     """A step in e is held exactly by the ZOH: τ_cmd equals the continuous response."""
     e0 = 0.01
     r = run(open_fmu(fmus[name]), step_inputs(e0, theta=0.4, theta_final=0.3), steps)
@@ -82,9 +90,11 @@ def test_sine_response_within_the_zoh_error(fmus: dict[str, Path], open_fmu) -> 
     sys = lead_lag_lag()
     errors = []
     for h in (0.2, 0.1, 0.05):
-        r = run(open_fmu(fmus["HinfPointingController"], f"h{h}"),
-                lambda t: {"theta_ref": a * math.sin(w * t), "theta": 0.0, "theta_final": 0.0},
-                [h] * round(t_end / h))
+        r = run(
+            open_fmu(fmus["HinfPointingController"], f"h{h}"),
+            lambda t: {"theta_ref": a * math.sin(w * t), "theta": 0.0, "theta_final": 0.0},
+            [h] * round(t_end / h),
+        )
         y = lsim(sys, lambda t: a * np.sin(w * t), r["t"], fine=50)
         errors.append(np.max(np.abs(r["tau_cmd"] - y)))
         assert errors[-1] <= l1_norm(sys) * h * a * w
@@ -93,11 +103,18 @@ def test_sine_response_within_the_zoh_error(fmus: dict[str, Path], open_fmu) -> 
 
 @pytest.mark.parametrize(
     ("theta", "theta_final", "rho"),
-    [(0.25, 0.0, 0.25), (0.0, 0.7, 0.7), (2 * math.pi - 0.25, 0.0, 0.25), (2.0, 0.0, 1.0),
-     (-0.1, 0.0, 0.1), (0.0, 0.0, 0.0)],
+    [
+        (0.25, 0.0, 0.25),
+        (0.0, 0.7, 0.7),
+        (2 * math.pi - 0.25, 0.0, 0.25),
+        (2.0, 0.0, 1.0),
+        (-0.1, 0.0, 0.1),
+        (0.0, 0.0, 0.0),
+    ],
 )
-def test_lpv_controller_interpolates_in_rho(fmus: dict[str, Path], open_fmu, theta: float,
-                                            theta_final: float, rho: float) -> None:
+def test_lpv_controller_interpolates_in_rho(
+    fmus: dict[str, Path], open_fmu, theta: float, theta_final: float, rho: float
+) -> None:
     """Frozen ρ: τ_cmd is the step response of the table interpolated at clipped ρ."""
     e0 = 0.02
     r = run(open_fmu(fmus["LpvController"]), step_inputs(e0, theta, theta_final), [0.1] * 50)
@@ -112,12 +129,16 @@ def approach(theta_start: float, speed: float) -> Inputs:
     return lambda t: {"theta_ref": 0.0, "theta_final": 0.0, "theta": theta_start - speed * t}
 
 
-def test_switching_controller_switches_below_rho_switch(fmus: dict[str, Path],
-                                                        open_fmu) -> None:
+def test_switching_controller_switches_below_rho_switch(fmus: dict[str, Path], open_fmu) -> None:
     rho_switch, h, speed = 0.1025, 0.5, 0.01
     outs = ("tau_cmd", "rho", "mode")
-    sw = run(open_fmu(fmus["SwitchingController"], "sw"), approach(0.2, speed), [h] * 30,
-             outs, rho_switch=rho_switch)
+    sw = run(
+        open_fmu(fmus["SwitchingController"], "sw"),
+        approach(0.2, speed),
+        [h] * 30,
+        outs,
+        rho_switch=rho_switch,
+    )
     slew = run(open_fmu(fmus["HinfSlewingController"], "slew"), approach(0.2, speed), [h] * 30)
     sampled_rho = 0.2 - speed * (sw["t"] - h)  # ρ(t_k) behind the outputs at t_k + h
     expected = (np.minimum.accumulate(sampled_rho) < rho_switch).astype(int)
@@ -126,13 +147,15 @@ def test_switching_controller_switches_below_rho_switch(fmus: dict[str, Path],
     k = int(np.argmax(expected))  # first output of the pointing controller
     np.testing.assert_allclose(sw["tau_cmd"][:k], slew["tau_cmd"][:k], rtol=1e-14, atol=0)
     np.testing.assert_allclose(sw["rho"][1:], sampled_rho[1:], atol=1e-12)
-    assert not np.allclose(sw["tau_cmd"][k + 2:], slew["tau_cmd"][k + 2:])
+    assert not np.allclose(sw["tau_cmd"][k + 2 :], slew["tau_cmd"][k + 2 :])
 
 
-@pytest.mark.parametrize(("hysteresis", "back_to_slewing"), [(math.radians(1.0), True),
-                                                             (4.0, False)])
-def test_switching_hysteresis_and_latch(fmus: dict[str, Path], open_fmu, hysteresis: float,
-                                        back_to_slewing: bool) -> None:
+@pytest.mark.parametrize(
+    ("hysteresis", "back_to_slewing"), [(math.radians(1.0), True), (4.0, False)]
+)
+def test_switching_hysteresis_and_latch(
+    fmus: dict[str, Path], open_fmu, hysteresis: float, back_to_slewing: bool
+) -> None:
     sw = open_fmu(fmus["SwitchingController"])
     sw.init(theta_ref=0.0, theta_final=0.0, theta=0.01, rho_switch=0.1, rho_hysteresis=hysteresis)
     assert sw.get("mode") == 1
@@ -146,8 +169,14 @@ def test_switch_state_handling(fmus: dict[str, Path], open_fmu) -> None:
     """Bumpless transfer keeps τ_cmd nearly continuous at the switch; a zero state jumps."""
     jumps = {}
     for bumpless in (True, False):
-        r = run(open_fmu(fmus["SwitchingController"], f"b{bumpless}"), approach(0.2, 0.01),
-                [0.1] * 200, ("tau_cmd", "mode"), rho_switch=0.1025, bumpless=bumpless)
+        r = run(
+            open_fmu(fmus["SwitchingController"], f"b{bumpless}"),
+            approach(0.2, 0.01),
+            [0.1] * 200,
+            ("tau_cmd", "mode"),
+            rho_switch=0.1025,
+            bumpless=bumpless,
+        )
         k = int(np.argmax(r["mode"]))
         jumps[bumpless] = abs(r["tau_cmd"][k] - r["tau_cmd"][k - 1])
     assert jumps[True] < jumps[False] / 20

@@ -9,9 +9,12 @@ from pathlib import Path
 
 import pytest
 
-from tests import test_fmu_common as common
 
-fmus = common.fmus
+@pytest.fixture(scope="session")
+def fmus(built):
+    """{model name: .fmu path} of the session's six FMUs."""
+    return built.paths
+
 
 ECOS_RUN = """
 import json, sys
@@ -27,8 +30,10 @@ for c in ("lpvcontroller", "hinfpointingcontroller", "hinfslewingcontroller",
         ss.make_real_connection(f"slewreference::{signal}", f"{c}::{signal}")
     ss.make_real_connection("maglevplant::theta", f"{c}::theta")
 ss.make_real_connection("lpvcontroller::tau_cmd", "maglevplant::tau_cmd")
+# no disturbance: the test controllers have no integral action, the loop then settles on 0.05 rad
 ss.add_parameter_set("p", {"slewreference::theta_end": 0.05, "slewreference::rate": 0.002,
-                           "slewreference::t_start": 1.0, "switchingcontroller::rho_switch": 0.01})
+                           "slewreference::t_start": 1.0, "switchingcontroller::rho_switch": 0.01,
+                           "maglevplant::disturbance_scale": 0.0})
 sim = EcosSimulation(structure=ss, step_size=0.1)
 assert sim.init(parameter_set="p"), EcosLib.get_last_error()
 sim.step_until(60.0)
@@ -51,8 +56,9 @@ def ecos_available() -> bool:
 @pytest.mark.skipif(not ecos_available(), reason="ecospy (or its libtbb12) not installed")
 def test_all_six_fmus_in_one_ecos_simulation(fmus: dict[str, Path]) -> None:
     paths = json.dumps({name: str(path) for name, path in fmus.items()})
-    run = subprocess.run([sys.executable, "-c", ECOS_RUN, paths], capture_output=True,
-                         text=True, timeout=300)
+    run = subprocess.run(
+        [sys.executable, "-c", ECOS_RUN, paths], capture_output=True, text=True, timeout=300
+    )
     assert run.returncode == 0, run.stderr[-2000:]
     result = json.loads(run.stdout.strip().splitlines()[-1])
     assert result["theta_ref"] == 0.05 and result["mode"] == 1

@@ -3,12 +3,13 @@
 The host must exit with code 0 every time. The crash this guards against (SIGABRT "corrupted
 double-linked list" / "free(): corrupted unsorted chunks" after the host's last output) was
 intermittent: pythonfmu 0.7's binary, when still loaded at process exit, decrements a reference
-count inside its freed interpreter-state block (see fmu_src.runtime.base.release_pythonfmu_state).
+count inside its freed interpreter-state block (see release_pythonfmu_state in the runtime's
+pythonfmu_fixes).
 Whether that write crashes depends on the malloc bin the block went to, so besides running the
 pattern several times each child checks the cause itself: after everything else has run at
 exit, no loaded pythonfmu binary may still hold its `pyState` pointer (it must be null before
 the C exit handlers run, or the freed block gets written). The child does not import
-fmu_src: the FMUs' own runtime must do it.
+maglev_lpv.fmu_src: the FMUs' own runtime must do it.
 """
 
 from __future__ import annotations
@@ -21,9 +22,13 @@ from pathlib import Path
 
 import pytest
 
-from tests import test_fmu_common as common
 
-fmus = common.fmus
+@pytest.fixture(scope="session")
+def fmus(built):
+    """{model name: .fmu path} of the session's six FMUs."""
+    return built.paths
+
+
 RUNS = 8
 STALE_EXIT = 17  # the child's exit code when a pythonfmu binary still holds its state at exit
 
@@ -72,14 +77,16 @@ def check_state_released():
 
 atexit.register(check_state_released)
 
-from cosim.master import CoSimulation
+from maglev_lpv.cosim.master import CoSimulation
+from maglev_lpv.cosim.scenario import Reference, Scenario
 
-assert not [m for m in sys.modules if m.startswith("fmu_src")]
+assert not [m for m in sys.modules if m.startswith("maglev_lpv.fmu_src")]
 for session in range(2):  # instantiate, step, reset (second run of a controller), free; twice
     with CoSimulation(Path(paths)) as sim:
-        for controller in ("LpvController", "HinfPointingController", "SwitchingController",
-                           "LpvController"):
-            traj = sim.run(controller, 30, 0.1, {}, {"theta_end": 0.05, "t_start": 0.5})
+        for controller in ("lpv", "hinf_pointing", "switching", "lpv"):
+            short = Scenario("short", (controller,), Reference(start_time=0.5, final=0.05),
+                             stop_time=3.0, step=0.1)
+            traj = sim.run(short, controller)
             assert traj.theta.shape == (31,)
 print("done", flush=True)
 """.replace("STALE_EXIT", str(STALE_EXIT))
@@ -89,12 +96,18 @@ def pystate_offset() -> int:
     """Offset of pythonfmu's static `(anonymous namespace)::pyState` in its binary (symtab)."""
     import pythonfmu
 
-    binary = (Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64"
-              / "libpythonfmu-export.so")
+    binary = (
+        Path(pythonfmu.__file__).parent
+        / "resources"
+        / "binaries"
+        / "linux64"
+        / "libpythonfmu-export.so"
+    )
     if shutil.which("nm") is None or not binary.is_file():
         pytest.skip("needs nm and pythonfmu's linux64 binary")
-    symbols = subprocess.run(["nm", "-C", str(binary)], capture_output=True, text=True,
-                             check=True).stdout
+    symbols = subprocess.run(
+        ["nm", "-C", str(binary)], capture_output=True, text=True, check=True
+    ).stdout
     for line in symbols.splitlines():
         if line.endswith(" (anonymous namespace)::pyState"):
             return int(line.split()[0], 16)

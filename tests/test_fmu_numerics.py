@@ -6,10 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from maglev_lpv.fmu_src.runtime.numerics import ControllerData, attitude_error, expm, zoh
 from scipy import linalg, signal
-
-from fmu_src.runtime.numerics import ControllerData, attitude_error, expm, zoh
-from tests.test_fmu_common import LPV_RHO, lead_lag_lag, lpv_systems, table
+from support import LPV_RHO, lead_lag_lag, lpv_systems, table
 
 
 @pytest.mark.parametrize("scale", [0.0, 1e-3, 0.4, 1.0, 7.0, 60.0])
@@ -23,8 +22,7 @@ def test_expm_matches_scipy(n: int, scale: float) -> None:
 
 def test_expm_stiff_and_nilpotent() -> None:
     stiff = np.diag([-1e3, -1.0, -1e-3])
-    np.testing.assert_allclose(expm(stiff * 0.1), linalg.expm(stiff * 0.1), rtol=1e-12,
-                               atol=1e-300)
+    np.testing.assert_allclose(expm(stiff * 0.1), linalg.expm(stiff * 0.1), rtol=1e-12, atol=1e-300)
     nil = np.array([[0.0, 1.0], [0.0, 0.0]])  # double integrator: e^{A t} = [[1, t], [0, 1]]
     np.testing.assert_allclose(expm(nil * 2.5), [[1.0, 2.5], [0.0, 1.0]], rtol=1e-15)
 
@@ -45,8 +43,14 @@ def test_zoh_matches_scipy_cont2discrete(h: float) -> None:
 
 @pytest.mark.parametrize(
     ("theta", "theta_final", "rho"),
-    [(0.3, 0.1, 0.2), (0.1, 0.3, 0.2), (2 * math.pi - 0.1, 0.0, 0.1), (0.0, 7 * math.pi, math.pi),
-     (-3.0, 3.0, 2 * math.pi - 6.0), (1.0, 1.0, 0.0)],
+    [
+        (0.3, 0.1, 0.2),
+        (0.1, 0.3, 0.2),
+        (2 * math.pi - 0.1, 0.0, 0.1),
+        (0.0, 7 * math.pi, math.pi),
+        (-3.0, 3.0, 2 * math.pi - 6.0),
+        (1.0, 1.0, 0.0),
+    ],
 )
 def test_attitude_error_wraps_to_0_pi(theta: float, theta_final: float, rho: float) -> None:
     assert attitude_error(theta, theta_final) == pytest.approx(rho, abs=1e-12)

@@ -7,13 +7,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from maglev_lpv.design.plant import NOMINAL_PLANT
 from scipy.integrate import solve_ivp
+from support import Fmu
 
-from design.plant import NOMINAL_PLANT
-from tests import test_fmu_common as common
-from tests.test_fmu_common import Fmu
 
-fmus, open_fmu = common.fmus, common.open_fmu
+@pytest.fixture(scope="session")
+def fmus(built):
+    """{model name: .fmu path} of the session's six FMUs."""
+    return built.paths
+
 
 TAU_MAX = NOMINAL_PLANT.tau_max
 
@@ -32,16 +35,18 @@ def run(plant: Fmu, steps: list[float], tau: float) -> dict[str, np.ndarray]:
 
 
 @pytest.mark.parametrize("tau", [3e-6, -1e-6, 1.0, -1.0])
-def test_free_fall_under_constant_torque_is_analytic(fmus: dict[str, Path], open_fmu,
-                                                     tau: float) -> None:
+def test_free_fall_under_constant_torque_is_analytic(
+    fmus: dict[str, Path], open_fmu, tau: float
+) -> None:
     theta0, omega0, d0 = 0.3, 1e-3, NOMINAL_PLANT.tau_d0
     plant = open_fmu(fmus["MagLevPlant"]).init(tau_d1=0.0, theta0=theta0, omega0=omega0)
     r = run(plant, [0.1] * 100 + [0.37] * 10 + [2.0] * 3, tau)
     applied = min(max(tau, -TAU_MAX), TAU_MAX)
     acc = (applied + d0) / NOMINAL_PLANT.J
     t = r["t"]
-    np.testing.assert_allclose(r["theta"], theta0 + omega0 * t + 0.5 * acc * t**2, rtol=0,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        r["theta"], theta0 + omega0 * t + 0.5 * acc * t**2, rtol=0, atol=1e-12
+    )
     np.testing.assert_allclose(r["omega"], omega0 + acc * t, rtol=0, atol=1e-13)
     assert np.all(r["tau_dist"] == d0)
     assert np.all(r["tau_applied"][1:] == applied)
@@ -64,8 +69,7 @@ def test_disturbance_scale_is_tunable_during_the_run(fmus: dict[str, Path], open
     assert plant.step(0.5, 0.1) == 0 and not plant.errors()
 
 
-def test_result_does_not_depend_on_the_communication_step(fmus: dict[str, Path],
-                                                          open_fmu) -> None:
+def test_result_does_not_depend_on_the_communication_step(fmus: dict[str, Path], open_fmu) -> None:
     """With the sin θ disturbance: same θ(T) for h from 10 ms to one step of T = 30 s."""
     p = {"tau_d1": 2e-5, "theta0": 1.0, "omega0": 0.02, "disturbance_scale": 1.6}
     tau, t_end = -1e-6, 30.0
@@ -75,8 +79,15 @@ def test_result_does_not_depend_on_the_communication_step(fmus: dict[str, Path],
         d = s * (NOMINAL_PLANT.tau_d0 + p["tau_d1"] * math.sin(x[0]))
         return [x[1], (tau + d) / NOMINAL_PLANT.J]
 
-    ref = solve_ivp(rhs, (0.0, t_end), [p["theta0"], p["omega0"]], method="DOP853",
-                    rtol=1e-13, atol=1e-15, dense_output=True)
+    ref = solve_ivp(
+        rhs,
+        (0.0, t_end),
+        [p["theta0"], p["omega0"]],
+        method="DOP853",
+        rtol=1e-13,
+        atol=1e-15,
+        dense_output=True,
+    )
     assert abs(ref.y[0, -1] - p["theta0"]) > 0.5  # the nonlinearity matters
     for h in (0.01, 0.03, 0.1, 0.7, 3.0, 30.0):
         plant = open_fmu(fmus["MagLevPlant"], f"h{h}").init(**p)

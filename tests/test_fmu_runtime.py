@@ -8,11 +8,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import ALL_FMUS, Fmu
 
-from tests import test_fmu_common as common
-from tests.test_fmu_common import ALL_FMUS, Fmu
 
-fmus, open_fmu = common.fmus, common.open_fmu
+@pytest.fixture(scope="session")
+def fmus(built):
+    """{model name: .fmu path} of the session's six FMUs."""
+    return built.paths
+
 
 DISCARD = 2
 H = 0.1
@@ -22,21 +25,32 @@ CONTROLLERS = ALL_FMUS[1:5]
 class Loop:
     """Reference → controller → plant (Gauss-Seidel, h = H); other controllers run alongside."""
 
-    def __init__(self, fmus: dict[str, Path], open_fmu, active: str = "LpvController",
-                 others: tuple[str, ...] = (), tag: str = "") -> None:
+    def __init__(
+        self,
+        fmus: dict[str, Path],
+        open_fmu,
+        active: str = "LpvController",
+        others: tuple[str, ...] = (),
+        tag: str = "",
+    ) -> None:
         self.ref = open_fmu(fmus["SlewReference"], "ref" + tag).init(
-            t_start=1.0, rate=0.002, theta_start=0.0, theta_end=0.05)
+            t_start=1.0, rate=0.002, theta_start=0.0, theta_end=0.05
+        )
         self.plant = open_fmu(fmus["MagLevPlant"], "plant" + tag).init()
         self.ctrls = [open_fmu(fmus[n], n + tag) for n in (active, *others)]
         for c in self.ctrls:
-            extra = {"rho_switch": 0.01} if c.md.modelName == "SwitchingController" else {}
+            # switch to pointing once θ > 1 mrad (θ_final = 0.05 rad): early in every run
+            extra = {"rho_switch": 0.049} if c.md.modelName == "SwitchingController" else {}
             c.init(**self.controller_inputs(), **extra)
         self.fmus = [self.ref, self.plant, *self.ctrls]
         self.t = 0.0
 
     def controller_inputs(self) -> dict[str, float]:
-        return {"theta_ref": self.ref.get("theta_ref"), "theta_final": self.ref.get("theta_final"),
-                "theta": self.plant.get("theta")}
+        return {
+            "theta_ref": self.ref.get("theta_ref"),
+            "theta_final": self.ref.get("theta_final"),
+            "theta": self.plant.get("theta"),
+        }
 
     def step(self) -> list[float]:
         """One communication step; returns the recorded signals at the new time."""
@@ -47,16 +61,25 @@ class Loop:
         for f in self.fmus:
             assert f.step(self.t, H) == 0, f.messages
         self.t += H
-        return [self.plant.get("theta"), self.plant.get("omega"), self.ref.get("theta_ref"),
-                *(c.get("tau_cmd") for c in self.ctrls), *(c.get("rho") for c in self.ctrls)]
+        return [
+            self.plant.get("theta"),
+            self.plant.get("omega"),
+            self.ref.get("theta_ref"),
+            *(c.get("tau_cmd") for c in self.ctrls),
+            *(c.get("rho") for c in self.ctrls),
+        ]
 
     def run(self, n: int) -> np.ndarray:
         return np.array([self.step() for _ in range(n)])
 
 
 def test_all_six_fmus_run_together_in_one_process(fmus: dict[str, Path], open_fmu) -> None:
-    loop = Loop(fmus, open_fmu, "LpvController",
-                ("HinfPointingController", "HinfSlewingController", "SwitchingController"))
+    loop = Loop(
+        fmus,
+        open_fmu,
+        "LpvController",
+        ("HinfPointingController", "HinfSlewingController", "SwitchingController"),
+    )
     traj = loop.run(600)
     assert np.all(np.isfinite(traj))
     assert traj[-1, 0] > 0.02  # the plant follows the reference towards 0.05 rad
@@ -84,10 +107,12 @@ def test_two_instances_of_one_fmu_are_independent(fmus: dict[str, Path], open_fm
     assert ta == solo(1e-6, 0.1, "solo_a") and tb == solo(-3e-6, -0.2, "solo_b")
 
 
-@pytest.mark.parametrize("active", ["SwitchingController", "LpvController",
-                                    "HinfPointingController"])
-def test_fmu_state_round_trip_reproduces_the_trajectory(fmus: dict[str, Path], open_fmu,
-                                                        active: str) -> None:
+@pytest.mark.parametrize(
+    "active", ["SwitchingController", "LpvController", "HinfPointingController"]
+)
+def test_fmu_state_round_trip_reproduces_the_trajectory(
+    fmus: dict[str, Path], open_fmu, active: str
+) -> None:
     loop = Loop(fmus, open_fmu, active)
     loop.run(150)
     states = [f.fmu.getFMUstate() for f in loop.fmus]
@@ -113,14 +138,12 @@ def test_fmu_state_round_trip_reproduces_the_trajectory(fmus: dict[str, Path], o
 
 
 @pytest.mark.parametrize("name", ALL_FMUS)
-def test_reset_gives_a_fresh_working_instance(fmus: dict[str, Path], open_fmu,
-                                              name: str) -> None:
+def test_reset_gives_a_fresh_working_instance(fmus: dict[str, Path], open_fmu, name: str) -> None:
     f = open_fmu(fmus[name])
 
     def run() -> list[float]:
         f.init()
-        outs = [v.name for v in f.md.modelVariables if v.causality == "output" and
-                v.type == "Real"]
+        outs = [v.name for v in f.md.modelVariables if v.causality == "output" and v.type == "Real"]
         inputs = [v.name for v in f.md.modelVariables if v.causality == "input"]
         rows = []
         for k in range(30):
@@ -138,15 +161,19 @@ def test_reset_gives_a_fresh_working_instance(fmus: dict[str, Path], open_fmu,
 
 
 BAD_INPUTS = [
-    ("MagLevPlant", "tau_cmd", math.nan), ("MagLevPlant", "tau_cmd", math.inf),
-    ("HinfPointingController", "theta", math.nan), ("LpvController", "theta_final", -math.inf),
-    ("HinfSlewingController", "theta_ref", math.inf), ("SwitchingController", "theta", math.nan),
+    ("MagLevPlant", "tau_cmd", math.nan),
+    ("MagLevPlant", "tau_cmd", math.inf),
+    ("HinfPointingController", "theta", math.nan),
+    ("LpvController", "theta_final", -math.inf),
+    ("HinfSlewingController", "theta_ref", math.inf),
+    ("SwitchingController", "theta", math.nan),
 ]
 
 
 @pytest.mark.parametrize(("name", "var", "value"), BAD_INPUTS)
-def test_non_finite_input_is_discarded_with_a_message(fmus: dict[str, Path], open_fmu,
-                                                      name: str, var: str, value: float) -> None:
+def test_non_finite_input_is_discarded_with_a_message(
+    fmus: dict[str, Path], open_fmu, name: str, var: str, value: float
+) -> None:
     f = open_fmu(fmus[name]).init()
     assert f.step(0.0, H) == 0
     outputs = [v.name for v in f.md.modelVariables if v.causality == "output"]
@@ -162,10 +189,12 @@ def test_non_finite_input_is_discarded_with_a_message(fmus: dict[str, Path], ope
 
 
 BAD_PARAMETERS = [
-    ("MagLevPlant", {"J": 0.0}, "J"), ("MagLevPlant", {"J": -0.006}, "J"),
-    ("MagLevPlant", {"J": math.nan}, "J"), ("MagLevPlant", {"tau_max": 0.0}, "tau_max"),
-    ("MagLevPlant", {"tau_max": -1e-6}, "tau_max"), ("MagLevPlant", {"max_substep": 0.0},
-                                                      "max_substep"),
+    ("MagLevPlant", {"J": 0.0}, "J"),
+    ("MagLevPlant", {"J": -0.006}, "J"),
+    ("MagLevPlant", {"J": math.nan}, "J"),
+    ("MagLevPlant", {"tau_max": 0.0}, "tau_max"),
+    ("MagLevPlant", {"tau_max": -1e-6}, "tau_max"),
+    ("MagLevPlant", {"max_substep": 0.0}, "max_substep"),
     ("MagLevPlant", {"disturbance_scale": -1.0}, "disturbance_scale"),
     ("SwitchingController", {"rho_switch": -0.1}, "rho_switch"),
     ("SlewReference", {"rate": 0.0}, "rate"),
@@ -173,9 +202,9 @@ BAD_PARAMETERS = [
 
 
 @pytest.mark.parametrize(("name", "params", "var"), BAD_PARAMETERS)
-def test_invalid_parameter_is_discarded_and_reset_recovers(fmus: dict[str, Path], open_fmu,
-                                                           name: str, params: dict,
-                                                           var: str) -> None:
+def test_invalid_parameter_is_discarded_and_reset_recovers(
+    fmus: dict[str, Path], open_fmu, name: str, params: dict, var: str
+) -> None:
     f = open_fmu(fmus[name]).init(**params)
     assert any(var in m for m in f.errors())  # reported at the end of initialization
     for k in range(3):
@@ -188,8 +217,9 @@ def test_invalid_parameter_is_discarded_and_reset_recovers(fmus: dict[str, Path]
 
 @pytest.mark.parametrize("h", [0.0, -0.1, math.nan, math.inf])
 @pytest.mark.parametrize("name", ALL_FMUS)
-def test_bad_communication_step_is_discarded(fmus: dict[str, Path], open_fmu, name: str,
-                                             h: float) -> None:
+def test_bad_communication_step_is_discarded(
+    fmus: dict[str, Path], open_fmu, name: str, h: float
+) -> None:
     f = open_fmu(fmus[name]).init()
     assert f.step(0.0, h) == DISCARD
     assert any("communication step size" in m for m in f.errors())
@@ -210,8 +240,9 @@ def test_misuse_is_logged_never_raised_into_the_host(fmus: dict[str, Path], open
     assert f.step(0.0, H) == 0 and math.isfinite(f.get("tau_cmd"))
 
 
-def test_fixed_parameter_cannot_change_after_initialization(fmus: dict[str, Path],
-                                                            open_fmu) -> None:
+def test_fixed_parameter_cannot_change_after_initialization(
+    fmus: dict[str, Path], open_fmu
+) -> None:
     f = open_fmu(fmus["MagLevPlant"]).init()
     f.set(J=1.0)
     assert any("cannot set fixed parameter 'J'" in m for m in f.errors())
@@ -220,8 +251,9 @@ def test_fixed_parameter_cannot_change_after_initialization(fmus: dict[str, Path
 
 
 @pytest.mark.parametrize("name", ALL_FMUS)
-def test_start_values_are_the_instance_values_exactly(fmus: dict[str, Path], open_fmu,
-                                                      name: str) -> None:
+def test_start_values_are_the_instance_values_exactly(
+    fmus: dict[str, Path], open_fmu, name: str
+) -> None:
     f = open_fmu(fmus[name])
     for v in f.md.modelVariables:
         if v.start is not None:
@@ -240,7 +272,8 @@ def test_numerical_blow_up_is_discarded_not_committed(fmus: dict[str, Path], ope
 def test_fmpy_simulate_fmu_runs_each_fmu_alone(fmus: dict[str, Path], name: str) -> None:
     from fmpy import simulate_fmu
 
-    result = simulate_fmu(str(fmus[name]), stop_time=20.0, output_interval=0.1, validate=True)
-    assert len(result) == 201 and all(np.all(np.isfinite(result[n])) for n in result.dtype.names)
-    if name == "SlewReference":  # defaults: ramp at 1 deg/s from t = 10 s
+    result = simulate_fmu(str(fmus[name]), stop_time=30.0, output_interval=0.1, validate=True)
+    assert len(result) == 301 and all(np.all(np.isfinite(result[n])) for n in result.dtype.names)
+    if name == "SlewReference":  # defaults: the paper's ramp, 1 deg/s from t = 20 s
         assert result["theta_ref"][-1] == pytest.approx(math.radians(10.0), rel=1e-12)
+        assert result["theta_final"][-1] == math.pi

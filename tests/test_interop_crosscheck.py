@@ -6,19 +6,31 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import support as common
 from fmpy import read_model_description, simulate_fmu
 from fmpy.cross_check.validate_vendor_repo import validate_repo, validate_test_fmu
 from fmpy.util import read_csv, read_ref_opt_file, validate_result
+from maglev_lpv.cosim.crosscheck import model_dir
+from maglev_lpv.cosim.master import CoSimulation
+from maglev_lpv.cosim.run import run_scenario
 
-from cosim.cli import main
-from cosim.crosscheck import model_dir
-from cosim.master import CoSimulation
-from cosim.run import run_scenario
-from tests import test_interop_common as common
+from maglev_lpv.cli import main
 
-fmus = common.fmus
-MODELS = ("HinfPointingController", "HinfSlewingController", "LpvController", "MagLevPlant",
-          "SlewReference", "SwitchingController")
+
+@pytest.fixture(scope="session")
+def fmus(built):
+    """the folder of the session's six FMUs."""
+    return built.folder
+
+
+MODELS = (
+    "HinfPointingController",
+    "HinfSlewingController",
+    "LpvController",
+    "MagLevPlant",
+    "SlewReference",
+    "SwitchingController",
+)
 
 
 @pytest.fixture(scope="module")
@@ -55,10 +67,14 @@ def test_fmpy_reproduces_the_reference(package, model: str) -> None:
     opt = read_ref_opt_file(folder / f"{model}_ref.opt")
     ref = read_csv(folder / f"{model}_ref.csv")
     inputs = folder / f"{model}_in.csv"
-    result = simulate_fmu(folder / f"{model}.fmu", stop_time=opt["StopTime"],
-                          step_size=opt["StepSize"], output_interval=opt["StepSize"],
-                          input=read_csv(inputs) if inputs.is_file() else None,
-                          output=list(ref.dtype.names[1:]))
+    result = simulate_fmu(
+        folder / f"{model}.fmu",
+        stop_time=opt["StopTime"],
+        step_size=opt["StepSize"],
+        output_interval=opt["StepSize"],
+        input=read_csv(inputs) if inputs.is_file() else None,
+        output=list(ref.dtype.names[1:]),
+    )
     assert validate_result(result, ref) == 0.0  # no sample outside the epsilon band
     np.testing.assert_allclose(result["time"], ref["time"], rtol=0, atol=1e-9)
     for name in ref.dtype.names[1:]:
@@ -77,5 +93,6 @@ def test_references_are_the_paper_closed_loop(package, fmus) -> None:
     plant = read_csv(model_dir(package, "MagLevPlant") / "MagLevPlant_ref.csv")
     np.testing.assert_allclose(ctrl["tau_cmd"][1:], loop.tau_cmd[:-1], rtol=1e-15, atol=1e-21)
     np.testing.assert_allclose(plant["theta"], loop.theta, rtol=1e-15, atol=1e-15)
-    np.testing.assert_allclose(plant["tau_applied"][1:], loop.tau_applied[:-1], rtol=1e-15,
-                               atol=1e-21)
+    np.testing.assert_allclose(
+        plant["tau_applied"][1:], loop.tau_applied[:-1], rtol=1e-15, atol=1e-21
+    )

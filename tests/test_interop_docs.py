@@ -16,12 +16,18 @@ import sys
 from pathlib import Path
 
 import pytest
+import support as common
+from maglev_lpv.cosim.interop import compare, read_ecos_csv
+from maglev_lpv.cosim.master import parameter_starts
+from maglev_lpv.cosim.scenario import SCENARIO_DIR
 
-from cosim.interop import compare, read_ecos_csv
-from cosim.scenario import SCENARIO_DIR
-from tests import test_interop_common as common
 
-fmus = common.fmus
+@pytest.fixture(scope="session")
+def fmus(built):
+    """the folder of the session's six FMUs."""
+    return built.folder
+
+
 DOCS = Path(__file__).resolve().parent.parent / "docs"
 BLOCK = re.compile(r"<!-- tested: ([\w-]+) -->\n```(\w+)\n(.*?)\n```", re.S)
 
@@ -42,11 +48,14 @@ BLOCKS = doc_blocks()
 def run_block(name: str, cwd: Path, env: dict[str, str] | None = None) -> str:
     """Run block `name` in `cwd`; its stdout (fails with its stderr)."""
     lang, code = BLOCKS[name]
-    cmd = ["bash", "-euo", "pipefail", "-c", code] if lang == "bash" else [sys.executable, "-c",
-                                                                             code]
+    cmd = (
+        ["bash", "-euo", "pipefail", "-c", code] if lang == "bash" else [sys.executable, "-c", code]
+    )
     if env is None:
-        env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}"
-                                     f"{os.environ.get('PATH', '')}"}
+        env = {
+            **os.environ,
+            "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
+        }
     run = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, f"block {name} failed ({run.returncode}):\n{run.stderr[-3000:]}"
     return run.stdout
@@ -69,18 +78,29 @@ def ssp(workspace) -> Path:
 
 
 def test_every_page_names_its_blocks() -> None:
-    assert set(BLOCKS) == {"deploy", "export-ssp", "fmpy-master", "fmpy-single", "fmpy-ssp",
-                           "ecospy", "ecos-cli", "export-crosscheck", "crosscheck-validate"}
+    assert set(BLOCKS) == {
+        "deploy",
+        "export-ssp",
+        "fmpy-master",
+        "fmpy-single",
+        "fmpy-ssp",
+        "ecospy",
+        "ecos-cli",
+        "export-crosscheck",
+        "crosscheck-validate",
+    }
 
 
 @pytest.mark.slow
 @common.needs_ecos
-def test_ecos_command_line_with_the_documented_environment(ssp, workspace) -> None:
-    env = {"PATH": f"{Path(sys.executable).parent}{os.pathsep}/usr/bin{os.pathsep}/bin",
-           "HOME": str(workspace)}
+def test_ecos_command_line_with_the_documented_environment(fmus, ssp, workspace) -> None:
+    env = {
+        "PATH": f"{Path(sys.executable).parent}{os.pathsep}/usr/bin{os.pathsep}/bin",
+        "HOME": str(workspace),
+    }
     run_block("ecos-cli", workspace, env)
     result = read_ecos_csv(workspace / "closed_loop.csv")
-    reference = common.jacobi("paper_ramp_nominal", "lpv")
+    reference = common.jacobi(fmus, "paper_ramp_nominal", "lpv")
     assert result.time[0] == 0.0 and result.time[-1] == pytest.approx(599.9)
     agreement = compare(result, reference)
     print({k: a.max_abs for k, a in agreement.items()})
@@ -89,18 +109,18 @@ def test_ecos_command_line_with_the_documented_environment(ssp, workspace) -> No
 
 @pytest.mark.slow
 @common.needs_ecos
-def test_ecospy_block(ssp, workspace) -> None:
+def test_ecospy_block(fmus, ssp, workspace) -> None:
     t, theta = map(float, run_block("ecospy", workspace).split()[-2:])
-    reference = common.jacobi("paper_ramp_nominal", "lpv")
+    reference = common.jacobi(fmus, "paper_ramp_nominal", "lpv")
     k = round(t / 0.1)
     assert k == 5999  # the documented early stop
     assert theta == pytest.approx(reference.theta[k], abs=common.limit(reference, "theta"))
 
 
 @pytest.mark.slow
-def test_fmpy_ssp_block(ssp, workspace) -> None:
+def test_fmpy_ssp_block(fmus, ssp, workspace) -> None:
     theta = float(run_block("fmpy-ssp", workspace).split()[-1])
-    reference = common.jacobi("paper_ramp_nominal", "lpv")
+    reference = common.jacobi(fmus, "paper_ramp_nominal", "lpv")
     assert theta == pytest.approx(reference.theta[-2], abs=common.limit(reference, "theta"))
 
 
@@ -109,8 +129,10 @@ def test_fmpy_master_block(workspace) -> None:
     run_block("fmpy-master", workspace)
     runs = workspace / "out" / "runs"
     assert (runs / "metrics.json").is_file()
-    assert {p.name for p in (runs / "paper_ramp_nominal").iterdir()} == {"lpv.csv",
-                                                                         "hinf_pointing.csv"}
+    assert {p.name for p in (runs / "paper_ramp_nominal").iterdir()} == {
+        "lpv.csv",
+        "hinf_pointing.csv",
+    }
 
 
 def test_fmpy_single_block(workspace) -> None:
@@ -130,17 +152,21 @@ def test_deploy_block(workspace) -> None:
     assert re.search(r"[Rr]equirement already satisfied: numpy", out), out[-2000:]
 
 
-def test_angles_in_docs_are_si() -> None:
-    """The Simulink page's paper settings are the scenario's values in SI units."""
+def test_angles_in_docs_are_si(fmus) -> None:
+    """The Simulink page's reference defaults are the paper's ramp, which the SlewReference FMU
+    starts with, in SI units."""
     sc = common.scenario("paper_ramp_nominal")
+    starts = parameter_starts(fmus / "SlewReference.fmu")
+    assert starts["t_start"] == sc.reference.start_time == 20.0
+    assert starts["theta_end"] == sc.reference.final == math.pi
+    assert starts["rate"] == sc.reference.rate == math.radians(1.0)
     page = (DOCS / "simulink.md").read_text()
-    assert f"`t_start` = {sc.reference.start_time:g}" in page
-    assert sc.reference.final == math.pi and "`theta_end` = π" in page
+    assert "0 → 180° (π rad) at 1 °/s from t = 20 s" in page
 
 
 def test_install_page_error_example(fmus) -> None:
     """install.md: tau_max = 0 makes the first doStep return fmi2Discard with a log message."""
-    from tests.test_fmu_common import Fmu
+    from support import Fmu
 
     assert "parameter tau_max = 0.0 must be > 0" in (DOCS / "install.md").read_text()
     plant = Fmu(fmus / "MagLevPlant.fmu")

@@ -10,13 +10,16 @@ import json
 
 import numpy as np
 import pytest
+import support as common
+from maglev_lpv.cosim.interop import compare, ecos_spec, run_ecos
+from maglev_lpv.cosim.master import CoSimulation
+from maglev_lpv.cosim.run import run_scenario
 
-from cosim.interop import compare, ecos_spec, run_ecos
-from cosim.master import CoSimulation
-from cosim.run import run_scenario
-from tests import test_interop_common as common
 
-fmus = common.fmus
+@pytest.fixture(scope="session")
+def fmus(built):
+    """the folder of the session's six FMUs."""
+    return built.folder
 
 
 @pytest.mark.slow
@@ -26,18 +29,21 @@ fmus = common.fmus
 def test_ecos_agrees_with_fmpy(fmus, name: str, controller: str) -> None:
     sc = common.scenario(name)
     result = run_ecos(ecos_spec(sc, controller, fmus=fmus))
-    reference = common.jacobi(name, controller)
+    reference = common.jacobi(fmus, name, controller)
     assert len(result.time) == sc.n_steps + 1
     agreement = compare(result, reference)
-    print(json.dumps({"ecos": [name, controller],
-                      "max_abs": {k: a.max_abs for k, a in agreement.items()}}))
+    print(
+        json.dumps(
+            {"ecos": [name, controller], "max_abs": {k: a.max_abs for k, a in agreement.items()}}
+        )
+    )
     common.assert_agree(agreement, reference)
 
 
 @pytest.mark.slow
 def test_gauss_seidel_master_is_one_step_ahead_of_jacobi(fmus) -> None:
     sc = common.scenario("paper_ramp_1p6")
-    jac = common.jacobi("paper_ramp_1p6", "lpv")
+    jac = common.jacobi(fmus, "paper_ramp_1p6", "lpv")
     with CoSimulation(fmus) as sim:
         gs = run_scenario(sc, sim, ["lpv"])[0].trajectory
     # The first torque from a non-zero error e_1: the master applies it on [t_1, t_2), the
@@ -53,7 +59,7 @@ def test_gauss_seidel_master_is_one_step_ahead_of_jacobi(fmus) -> None:
 
 
 def test_compare_rejects_other_times(fmus) -> None:
-    jac = common.jacobi("paper_ramp_nominal", "hinf_pointing")
+    jac = common.jacobi(fmus, "paper_ramp_nominal", "hinf_pointing")
     shifted = common.rows(jac, 0)
     shifted.time = shifted.time + 0.05
     with pytest.raises(ValueError, match="communication points"):

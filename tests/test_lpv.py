@@ -1,26 +1,28 @@
-"""LPV synthesis (issue 3): SDP status, lower bound, certificate, dense checks, table, errors."""
+"""LPV synthesis: SDP status, lower bound, certificate, dense checks, table, errors."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
-
-from design.artifacts import read_controller
-from design.genplant import generalized_plant
-from design.hinf import STORAGE_BOUND
-from design.lmi import SynthesisError, solve_lmis
-from design.lpv import (
-    DENSE_FACTOR,
+from maglev_lpv.design.artifacts import read_controller
+from maglev_lpv.design.genplant import generalized_plant
+from maglev_lpv.design.hinf import STORAGE_BOUND
+from maglev_lpv.design.lmi import SynthesisError, solve_lmis
+from maglev_lpv.design.lpv import (
+    certified_lpv,
     certify_design,
     frozen_norms,
     lpv_margins,
-    run_lpv,
     synthesize_lpv,
 )
-from design.plant import NOMINAL_PLANT, ParameterError
-from design.weights import DEG, paper_weights
+from maglev_lpv.design.pipeline import lpv_figures
+from maglev_lpv.design.plant import NOMINAL_PLANT, ParameterError
+from maglev_lpv.design.settings import PAPER_DESIGN
+from maglev_lpv.design.summary import lpv_entry
+from maglev_lpv.design.weights import DEG, paper_weights
 
 pytestmark = pytest.mark.slow
 
@@ -35,7 +37,7 @@ def design():
 
 @pytest.fixture(scope="module")
 def dense():
-    return np.linspace(WEIGHTS.rho_p, WEIGHTS.rho_a, DENSE_FACTOR * GRID)
+    return np.linspace(WEIGHTS.rho_p, WEIGHTS.rho_a, PAPER_DESIGN.dense_factor * GRID)
 
 
 @pytest.fixture(scope="module")
@@ -141,8 +143,19 @@ def test_bad_settings_name_the_field(kwargs, field):
         synthesize_lpv(NOMINAL_PLANT, WEIGHTS, args.pop("grid_points"), **args)
 
 
-def test_run_lpv_writes_table_and_summary(tmp_path):
-    summary = run_lpv(tmp_path, NOMINAL_PLANT, WEIGHTS, 0.1, GRID, progress=lambda _m: None)
+def certified_summary(tmp_path, nu_deg_s: float, structure: str = "both") -> dict:
+    """certified_lpv, its table written to tmp_path/controllers/lpv.json, its summary entry."""
+    settings = dataclasses.replace(PAPER_DESIGN, nu=nu_deg_s * DEG, structure=structure)
+    certified = certified_lpv(NOMINAL_PLANT, WEIGHTS, settings)
+    certified.table.write(tmp_path / "controllers" / "lpv.json")
+    summary = lpv_entry(certified)
+    figures = lpv_figures(certified, WEIGHTS, tmp_path / "design")
+    summary["figures"] = [str(p.relative_to(tmp_path)) for p in figures]
+    return summary
+
+
+def test_certified_lpv_table_and_summary(tmp_path):
+    summary = certified_summary(tmp_path, 0.1)
     table = read_controller(tmp_path / "controllers" / "lpv.json")
     assert table.name == "lpv" and table.rho[0] == pytest.approx(WEIGHTS.rho_p)
     assert np.all(np.diff(table.rho) > 0) and table.rho[-1] == pytest.approx(WEIGHTS.rho_a)
@@ -164,12 +177,10 @@ def test_run_lpv_writes_table_and_summary(tmp_path):
 
 @pytest.mark.parametrize("nu_deg_s", [0.1, 1.0])
 def test_rate_dropping_structure_is_written_only_when_certified(tmp_path, nu_deg_s):
-    """'both' builds the controller at ρ̇ = 0, outside the synthesis LMIs: run_lpv must either
-    certify the table it writes or refuse with the numbers."""
+    """'both' builds the controller at ρ̇ = 0, outside the synthesis LMIs: certified_lpv must
+    either certify the table it returns or refuse with the numbers."""
     try:
-        summary = run_lpv(
-            tmp_path, NOMINAL_PLANT, WEIGHTS, nu_deg_s, GRID, lambda _m: None, structure="both"
-        )
+        summary = certified_summary(tmp_path, nu_deg_s, "both")
     except SynthesisError as exc:
         assert "fails its checks" in str(exc)
         assert not (tmp_path / "controllers" / "lpv.json").exists()
@@ -182,9 +193,7 @@ def test_rate_dropping_structure_is_written_only_when_certified(tmp_path, nu_deg
 
 def test_constant_x_structure_passes_its_checks_at_the_ramp_rate(tmp_path):
     """X constant: ρ̇-free inside the LMIs; certified also at ν = 1°/s, the ramp's actual rate."""
-    summary = run_lpv(
-        tmp_path, NOMINAL_PLANT, WEIGHTS, 1.0, GRID, lambda _m: None, structure="X_const"
-    )
+    summary = certified_summary(tmp_path, 1.0, "X_const")
     assert summary["synthesis_lmis_cover_controller"] is True
     assert summary["gamma_opt"] >= 0.99 * summary["gamma_lower_bound_frozen"]
     assert summary["certificate"]["induced_l2_bound"] <= 1.05 * summary["gamma"]

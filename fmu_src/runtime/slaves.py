@@ -20,8 +20,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .base import SlaveBase, Var
+from .base import SlaveBase
 from .numerics import ControllerData, attitude_error
+from .variables import Var
 
 MAX_SUBSTEPS = 10_000_000  # per communication step: refuse steps that would hang the host
 
@@ -39,16 +40,33 @@ class PlantSlave(SlaveBase):
         Var("tau_cmd", "input", "Commanded torque", "N.m"),
         Var("theta", "output", "Attitude angle", "rad", initial_depends=("theta0",)),
         Var("omega", "output", "Angular rate", "rad/s", initial_depends=("omega0",)),
-        Var("tau_applied", "output", "Applied torque sat(tau_cmd) (thruster saturation)", "N.m",
-            depends=("tau_cmd",), initial_depends=("tau_cmd", "tau_max")),
-        Var("tau_dist", "output", "Disturbance torque s*(tau_d0 + tau_d1*sin(theta))", "N.m",
-            initial_depends=("tau_d0", "tau_d1", "disturbance_scale", "theta0")),
+        Var(
+            "tau_applied",
+            "output",
+            "Applied torque sat(tau_cmd) (thruster saturation)",
+            "N.m",
+            depends=("tau_cmd",),
+            initial_depends=("tau_cmd", "tau_max"),
+        ),
+        Var(
+            "tau_dist",
+            "output",
+            "Disturbance torque s*(tau_d0 + tau_d1*sin(theta))",
+            "N.m",
+            initial_depends=("tau_d0", "tau_d1", "disturbance_scale", "theta0"),
+        ),
         Var("J", "parameter", "Moment of inertia", "kg.m2", None),
         Var("tau_max", "parameter", "Thruster torque limit", "N.m", None),
         Var("tau_d0", "parameter", "Constant disturbance torque", "N.m", None),
         Var("tau_d1", "parameter", "Amplitude of the sin(theta) disturbance torque", "N.m", None),
-        Var("disturbance_scale", "parameter", "Factor s on the whole disturbance (1 nominal)",
-            None, None, variability="tunable"),
+        Var(
+            "disturbance_scale",
+            "parameter",
+            "Factor s on the whole disturbance (1 nominal)",
+            None,
+            None,
+            variability="tunable",
+        ),
         Var("theta0", "parameter", "Initial attitude", "rad", 0.0),
         Var("omega0", "parameter", "Initial angular rate", "rad/s", 0.0),
         Var("max_substep", "parameter", "Largest internal RK4 sub-step", "s", 0.01),
@@ -88,8 +106,9 @@ class PlantSlave(SlaveBase):
         except (ValueError, OverflowError):  # e.g. sin(inf)
             th = om = math.nan
         if not (math.isfinite(th) and math.isfinite(om)):
-            raise FloatingPointError("the state became non-finite: check J, tau_max, tau_d0, "
-                                     "tau_d1 and the inputs")
+            raise FloatingPointError(
+                "the state became non-finite: check J, tau_max, tau_d0, tau_d1 and the inputs"
+            )
         self._theta, self._omega = th, om
 
     def _rk4(self, u: float, dt: float, n: int) -> tuple[float, float]:
@@ -121,11 +140,21 @@ CONTROLLER_IO = (
     Var("theta_ref", "input", "Reference attitude", "rad"),
     Var("theta_final", "input", "Final attitude of the manoeuvre (for rho)", "rad"),
     Var("theta", "input", "Measured attitude", "rad"),
-    Var("tau_cmd", "output", "Commanded torque", "N.m",
-        initial_depends=("theta_ref", "theta_final", "theta")),
-    Var("rho", "output", "Scheduling variable |theta - theta_final| wrapped to [0, pi] "
-        "(clipped to the table range) used for tau_cmd", "rad",
-        initial_depends=("theta_final", "theta")),
+    Var(
+        "tau_cmd",
+        "output",
+        "Commanded torque",
+        "N.m",
+        initial_depends=("theta_ref", "theta_final", "theta"),
+    ),
+    Var(
+        "rho",
+        "output",
+        "Scheduling variable |theta - theta_final| wrapped to [0, pi] "
+        "(clipped to the table range) used for tau_cmd",
+        "rad",
+        initial_depends=("theta_final", "theta"),
+    ),
 )
 
 
@@ -183,8 +212,10 @@ class ControllerSlave(SlaveBase):
         return {"x": [x.tolist() for x in self._x], "tau": self._tau, "rho": self._rho}
 
     def _restore_internal_state(self, state: dict[str, Any]) -> None:
-        x = [np.array(xi, dtype=float).reshape(t.order) for xi, t in
-             zip(state["x"], self._tables, strict=True)]
+        x = [
+            np.array(xi, dtype=float).reshape(t.order)
+            for xi, t in zip(state["x"], self._tables, strict=True)
+        ]
         self._x, self._tau, self._rho = x, float(state["tau"]), float(state["rho"])
 
 
@@ -206,17 +237,41 @@ class SwitchingControllerSlave(ControllerSlave):
     description = "MagLev switching baseline: H-inf slewing controller, then H-inf pointing"
     variables = (
         *CONTROLLER_IO,
-        Var("mode", "output", "Active controller: 0 slewing, 1 pointing", None, kind=int,
-            initial_depends=("theta_final", "theta", "rho_switch")),
+        Var(
+            "mode",
+            "output",
+            "Active controller: 0 slewing, 1 pointing",
+            None,
+            kind=int,
+            initial_depends=("theta_final", "theta", "rho_switch"),
+        ),
         # 15°: above the slewing H∞ controller's steady error under the nominal disturbance
         # (about 11° measured), so the hand-over to the pointing controller does happen; at 5°
         # it never does and the baseline is just the slewing controller.
-        Var("rho_switch", "parameter", "Switch to pointing when rho < rho_switch", "rad",
-            math.radians(15.0), variability="tunable"),
-        Var("rho_hysteresis", "parameter", "Back to slewing when rho > rho_switch + "
-            "rho_hysteresis (>= pi: latch)", "rad", math.radians(1.0), variability="tunable"),
-        Var("bumpless", "parameter", "Match the incoming controller's output at a switch",
-            None, True, kind=bool),
+        Var(
+            "rho_switch",
+            "parameter",
+            "Switch to pointing when rho < rho_switch",
+            "rad",
+            math.radians(15.0),
+            variability="tunable",
+        ),
+        Var(
+            "rho_hysteresis",
+            "parameter",
+            "Back to slewing when rho > rho_switch + rho_hysteresis (>= pi: latch)",
+            "rad",
+            math.radians(1.0),
+            variability="tunable",
+        ),
+        Var(
+            "bumpless",
+            "parameter",
+            "Match the incoming controller's output at a switch",
+            None,
+            True,
+            kind=bool,
+        ),
     )
 
     SLEWING, POINTING = 0, 1
@@ -277,15 +332,26 @@ class SlewReferenceSlave(SlaveBase):
 
     description = "MagLev slew reference: ramp or step from theta_start to theta_end"
     variables = (
-        Var("theta_ref", "output", "Reference attitude", "rad",
-            initial_depends=("t_start", "rate", "theta_start", "theta_end", "step")),
-        Var("theta_final", "output", "Final attitude of the manoeuvre", "rad",
-            initial_depends=("theta_end",)),
-        Var("t_start", "parameter", "Start time of the manoeuvre", "s", 10.0),
-        Var("rate", "parameter", "Slew rate of the ramp (> 0)", "rad/s", math.radians(1.0)),
-        Var("theta_start", "parameter", "Attitude before the manoeuvre", "rad", 0.0),
-        Var("theta_end", "parameter", "Final attitude", "rad", math.radians(90.0)),
-        Var("step", "parameter", "Step instead of ramp", None, False, kind=bool),
+        Var(
+            "theta_ref",
+            "output",
+            "Reference attitude",
+            "rad",
+            initial_depends=("t_start", "rate", "theta_start", "theta_end", "step"),
+        ),
+        Var(
+            "theta_final",
+            "output",
+            "Final attitude of the manoeuvre",
+            "rad",
+            initial_depends=("theta_end",),
+        ),
+        # start values from resources/parameters.json: the paper's slew, written by the builder
+        Var("t_start", "parameter", "Start time of the manoeuvre", "s", None),
+        Var("rate", "parameter", "Slew rate of the ramp (> 0)", "rad/s", None),
+        Var("theta_start", "parameter", "Attitude before the manoeuvre", "rad", None),
+        Var("theta_end", "parameter", "Final attitude", "rad", None),
+        Var("step", "parameter", "Step instead of ramp", None, None, kind=bool),
     )
 
     def profile(self, t: float) -> float:
@@ -295,8 +361,9 @@ class SlewReferenceSlave(SlaveBase):
         delta = self.theta_end - self.theta_start
         if self.step:
             return self.theta_end
-        return self.theta_start + math.copysign(min(self.rate * (t - self.t_start), abs(delta)),
-                                                delta)
+        return self.theta_start + math.copysign(
+            min(self.rate * (t - self.t_start), abs(delta)), delta
+        )
 
     def _output(self, name: str) -> float:
         return self.profile(self._time) if name == "theta_ref" else self.theta_end

@@ -1,13 +1,10 @@
-"""Shared helpers of the FMU tests: test controllers, a once-per-process build, an fmpy runner.
-
-Use the fixtures in a test module with `fmus = common.fmus` (pytest then knows one fixture per
-module; the build itself is cached per process, so the FMUs are built once per test session).
-"""
+"""Helpers shared by the test modules (the session fixtures are in conftest.py): hand-made test
+controllers, an fmpy driver for one FMU, interop references and limits."""
 
 from __future__ import annotations
 
+import functools
 import shutil
-import tempfile
 from ctypes import byref
 from pathlib import Path
 
@@ -23,17 +20,20 @@ from fmpy.fmi2 import (
     fmi2CallbackLoggerTYPE,
 )
 from fmpy.logging import addLoggerProxy
+from maglev_lpv.cosim.interop import SIGNALS, SignalAgreement
+from maglev_lpv.cosim.master import CoSimulation
+from maglev_lpv.cosim.scenario import SCENARIO_DIR, Scenario, load_scenario
+from maglev_lpv.cosim.trajectory import Trajectory
+from maglev_lpv.design.artifacts import ControllerTable
+from maglev_lpv.design.plant import NOMINAL_PLANT
 from scipy import signal
 
-from design.artifacts import ControllerTable
-from design.plant import NOMINAL_PLANT
-from fmu_src.build import build_all
+from maglev_lpv.interface import FMU_MODELS
 
 J = NOMINAL_PLANT.J
-OMEGA_C = 0.5  # crossover of the test designs [rad/s]
+OMEGA_C = 0.2  # crossover of the test designs [rad/s] (slow enough for the paper ramps)
 LPV_RHO = [0.0, 0.5, 1.0]  # [rad]
-ALL_FMUS = ("MagLevPlant", "LpvController", "HinfPointingController", "HinfSlewingController",
-            "SwitchingController", "SlewReference")
+ALL_FMUS = FMU_MODELS
 
 
 def lead_lag(wc: float = OMEGA_C, ratio: float = 3.0) -> signal.StateSpace:
@@ -53,15 +53,26 @@ def lead_lag_lag(wc: float = OMEGA_C) -> signal.StateSpace:
 
 def table(name: str, systems: list[signal.StateSpace], rho: list[float]) -> ControllerTable:
     """ControllerTable (design schema) from one state-space system per rho entry."""
-    return ControllerTable(name, 1.0, rho, *([s.A for s in systems], [s.B for s in systems],
-                                             [s.C for s in systems], [s.D for s in systems]))
+    return ControllerTable(
+        name,
+        1.0,
+        rho,
+        *(
+            [s.A for s in systems],
+            [s.B for s in systems],
+            [s.C for s in systems],
+            [s.D for s in systems],
+        ),
+    )
 
 
 def lpv_systems() -> list[signal.StateSpace]:
     """Three different 1-state controllers for the ρ table (gain and pole change with ρ)."""
     base = lead_lag()
-    return [signal.StateSpace(base.A * f, base.B, base.C * g, base.D * g)
-            for f, g in ((1.0, 1.0), (1.5, 0.5), (2.0, 0.25))]
+    return [
+        signal.StateSpace(base.A * f, base.B, base.C * g, base.D * g)
+        for f, g in ((1.0, 1.0), (1.5, 0.5), (2.0, 0.25))
+    ]
 
 
 def write_controllers(folder: Path, lpv: bool = True) -> Path:
@@ -71,23 +82,6 @@ def write_controllers(folder: Path, lpv: bool = True) -> Path:
     if lpv:
         table("lpv", lpv_systems(), LPV_RHO).write(folder / "lpv.json")
     return folder
-
-
-_BUILT: dict[str, Path] = {}
-
-
-def built_fmus() -> dict[str, Path]:
-    """All six FMUs built once per process from the test controllers."""
-    if not _BUILT:
-        root = Path(tempfile.mkdtemp(prefix="maglev_fmu_test_"))
-        _BUILT.update(build_all(write_controllers(root / "controllers"), root / "fmus"))
-    return _BUILT
-
-
-@pytest.fixture(scope="session")
-def fmus() -> dict[str, Path]:
-    """{model name: .fmu path} of all six FMUs."""
-    return built_fmus()
 
 
 class Fmu:
@@ -104,9 +98,12 @@ class Fmu:
         self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         addLoggerProxy(byref(self.callbacks))
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipped,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier,
-                             instanceName=instance_name)
+        self.fmu = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=self.unzipped,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName=instance_name,
+        )
         self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
 
     def _log(self, env: object, name: bytes, status: int, category: bytes, msg: bytes) -> None:
@@ -123,14 +120,20 @@ class Fmu:
     def set(self, **values: float | bool | int) -> None:
         for name, value in values.items():
             v = self.vars[name]
-            setter = {"Real": self.fmu.setReal, "Boolean": self.fmu.setBoolean,
-                      "Integer": self.fmu.setInteger}[v.type]
+            setter = {
+                "Real": self.fmu.setReal,
+                "Boolean": self.fmu.setBoolean,
+                "Integer": self.fmu.setInteger,
+            }[v.type]
             setter([v.valueReference], [value])
 
     def get(self, name: str) -> float:
         v = self.vars[name]
-        getter = {"Real": self.fmu.getReal, "Boolean": self.fmu.getBoolean,
-                  "Integer": self.fmu.getInteger}[v.type]
+        getter = {
+            "Real": self.fmu.getReal,
+            "Boolean": self.fmu.getBoolean,
+            "Integer": self.fmu.getInteger,
+        }[v.type]
         return getter([v.valueReference])[0]
 
     def step(self, t: float, h: float) -> int:
@@ -151,15 +154,61 @@ class Fmu:
         shutil.rmtree(self.unzipped, ignore_errors=True)
 
 
-@pytest.fixture
-def open_fmu():
-    """Factory fixture: open_fmu(path, name) -> Fmu; every instance is closed at teardown."""
-    opened: list[Fmu] = []
+def ecos_available() -> bool:
+    try:
+        import ecospy  # noqa: F401
+    except (ImportError, OSError):  # OSError: libtbb12 missing (see .ci/setup)
+        return False
+    return True
 
-    def factory(path: Path, instance_name: str = "instance") -> Fmu:
-        opened.append(Fmu(path, instance_name))
-        return opened[-1]
 
-    yield factory
-    for f in opened:
-        f.close()
+RAMPS = ("paper_ramp_nominal", "paper_ramp_1p6")
+REL_TOL = 1e-9
+"""Allowed |importer − fmpy| relative to the reference signal's range. Both importers run the
+same FMU code on the same doubles; the only difference is the communication time: ecos passes
+t_k+1 = t_k + h (accumulated, ~1e-12 s off after 6000 steps), the fmpy runs k·h. One step of
+timing difference (Gauss-Seidel vs Jacobi) is ~1e-3 of the range."""
+ECOS_CSV_RESOLUTION = 5e-7
+"""Half a unit of the 6th decimal: the ecos command line prints values with std::to_string."""
+
+
+needs_ecos = pytest.mark.skipif(not ecos_available(), reason="ecospy or libtbb12 missing")
+
+
+@functools.cache
+def scenario(name: str) -> Scenario:
+    """A shipped scenario by name."""
+    return load_scenario(SCENARIO_DIR / f"{name}.toml")
+
+
+@functools.cache
+def jacobi(fmus: Path, name: str, controller: str) -> Trajectory:
+    """The fmpy run of `controller` in scenario `name` with the FMUs in the folder `fmus`,
+    Jacobi order (cached per process)."""
+    with CoSimulation(fmus) as sim:
+        return sim.run(scenario(name), controller, order="jacobi")
+
+
+def rows(traj: Trajectory, start: int, stop: int | None = None) -> Trajectory:
+    """Rows start..stop−1 of a trajectory."""
+    return Trajectory(*traj.as_array()[start:stop].T.copy())
+
+
+def limit(reference: Trajectory, name: str, extra: float = 0.0) -> float:
+    """Allowed deviation of signal `name` [SI]: REL_TOL of its range (plus `extra`)."""
+    y = getattr(reference, name)
+    return REL_TOL * float(np.ptp(y)) + extra
+
+
+def assert_agree(
+    agreement: dict[str, SignalAgreement], reference: Trajectory, resolution: float = 0.0
+) -> None:
+    """Every deviation within `limit` (+ `resolution`, the rounding of a printed result) and no
+    sample outside fmpy's epsilon band, for the signals whose band (±10 % of the range) is wider
+    than the rounding (else rounding alone puts samples outside it)."""
+    assert set(agreement) == set(SIGNALS)
+    for name, a in agreement.items():
+        allowed = limit(reference, name, resolution)
+        assert a.max_abs <= allowed, f"{name}: max |Δ| = {a.max_abs:.3g} > {allowed:.3g}"
+        if 0.1 * np.ptp(getattr(reference, name)) > 2 * resolution:
+            assert a.outliers == 0.0, f"{name}: {a.outliers:.1%} outside the epsilon band"

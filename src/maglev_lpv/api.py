@@ -1,0 +1,197 @@
+"""The Python API: design → FMUs → simulation → metrics in four calls (re-exported by the package).
+
+The heavy modules (cvxpy, control, fmpy, pythonfmu) are imported when a function is first called.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import tempfile
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from .design.settings import PAPER_DESIGN, DesignSettings, Structure
+from .errors import FmuError, ParameterError
+
+if TYPE_CHECKING:
+    from .cosim.run import Run
+    from .cosim.scenario import Scenario
+    from .design.pipeline import Design
+    from .design.plant import MagLevPlant
+    from .design.weights import ScheduledWeights
+
+log = logging.getLogger(__name__)
+
+
+def design(
+    plant: MagLevPlant | None = None,
+    weights: ScheduledWeights | None = None,
+    nu: float = PAPER_DESIGN.nu,
+    grid: int = PAPER_DESIGN.grid_points,
+    structure: Structure = PAPER_DESIGN.structure,
+    backoff: float = PAPER_DESIGN.backoff,
+    lpv: bool = True,
+) -> Design:
+    """Design the pointing and slewing H∞ controllers and the certified LPV controller.
+
+    No file is written; ``Design.write(out)`` writes the artifacts that ``maglev-lpv design``
+    writes.
+
+    Parameters
+    ----------
+    plant : MagLevPlant, optional
+        The plant constants (SI); default the nominal MagLev testbed.
+    weights : ScheduledWeights, optional
+        The parameter-varying weights; default the paper's, for the plant's τ_max.
+    nu : float
+        Rate bound |ρ̇| ≤ ν of the LPV synthesis and certificate [rad/s]; the paper's 0.1 °/s.
+    grid : int
+        LPV synthesis grid points over [ρ_p, ρ_a] (the paper: 20).
+    structure : {"both", "X_const", "Y_const"}
+        Which storage functions vary with ρ (see ``maglev_lpv.design.lmi``).
+    backoff : float
+        The LPV controller is built at γ = backoff·γ_opt.
+    lpv : bool
+        False skips the LPV synthesis (LTI controllers only).
+
+    Returns
+    -------
+    Design
+        ``controllers`` ({"hinf_pointing", "hinf_slewing", "lpv"} → ControllerTable),
+        ``statespace(name, rho)`` (a ``control.StateSpace``), ``lti`` (γ, slycot reference,
+        margins), ``lpv`` (synthesis, certificate, dense checks), ``summary()``, ``write(out)``.
+
+    Raises
+    ------
+    ParameterError
+        A setting is out of range (the message names it and the allowed range).
+    SynthesisError
+        An SDP failed (solver status), a solution did not verify, or the LPV controller failed
+        its certificate or dense checks (then no LPV controller is returned at all).
+
+    Examples
+    --------
+    >>> import maglev_lpv as m
+    >>> d = m.design()                                           # doctest: +SKIP
+    >>> K = d.statespace("lpv", rho=0.5)                         # doctest: +SKIP
+    >>> d.lpv.certificate.gamma <= 1.05 * d.lpv.design.gamma     # doctest: +SKIP
+    True
+    """
+    from .design.pipeline import run_design
+
+    for name, value in (("nu", nu), ("backoff", backoff)):
+        ok = isinstance(value, int | float) and math.isfinite(value)
+        if not ok:
+            raise ParameterError(f"{name} = {value!r} is invalid: allowed a finite number")
+    if not (isinstance(grid, int) and grid >= 2):
+        raise ParameterError(f"grid = {grid!r} is invalid: allowed an integer >= 2")
+    settings = DesignSettings(
+        nu=float(nu), grid_points=grid, structure=structure, backoff=float(backoff)
+    )
+    return run_design(plant, weights, settings, lpv=lpv)
+
+
+def build_fmus(design_or_controllers: Design | str | Path, out: str | Path) -> dict[str, Path]:
+    """Build the six FMI 2.0 co-simulation FMUs (pythonfmu) into the folder `out`.
+
+    Parameters
+    ----------
+    design_or_controllers : Design or path
+        A ``Design`` or the folder of controller JSON files (``maglev-lpv design --out D``
+        writes them to ``D/controllers``).
+    out : path
+        Output folder; one ``<Model>.fmu`` per model.
+
+    Returns
+    -------
+    dict
+        Model name (MagLevPlant, LpvController, HinfPointingController, HinfSlewingController,
+        SwitchingController, SlewReference) → path of its .fmu file.
+
+    Examples
+    --------
+    >>> fmus = m.build_fmus(d, "fmus")                           # doctest: +SKIP
+    >>> sorted(fmus)[0]                                          # doctest: +SKIP
+    'HinfPointingController'
+    """
+    from .design.pipeline import Design
+    from .fmu_src.build import build_fmus as build
+
+    if isinstance(design_or_controllers, Design):
+        with tempfile.TemporaryDirectory(prefix="maglev_controllers_") as tmp:
+            for name, table in design_or_controllers.controllers.items():
+                table.write(Path(tmp) / f"{name}.json")
+            return build(Path(tmp), Path(out))
+    return build(Path(design_or_controllers), Path(out))
+
+
+def _fmu_folder(fmus: str | Path | Mapping[str, Path]) -> Path:
+    if isinstance(fmus, Mapping):
+        folders = {Path(p).parent for p in fmus.values()}
+        if len(folders) != 1:
+            raise FmuError(f"fmus: the FMUs must be in one folder, got {sorted(map(str, folders))}")
+        return folders.pop()
+    return Path(fmus)
+
+
+def simulate(
+    scenario: Scenario | str | Path,
+    fmus: str | Path | Mapping[str, Path],
+    controllers: Iterable[str] | None = None,
+    **overrides: object,
+) -> list[Run]:
+    """Run a scenario's closed loops through the FMUs with the fmpy master (Gauss-Seidel).
+
+    Parameters
+    ----------
+    scenario : Scenario, str or path
+        A ``Scenario``, the name of a shipped scenario (see ``scenarios()``) or a TOML file.
+    fmus : path or dict
+        The folder with the .fmu files, or the dict that ``build_fmus`` returns.
+    controllers : list of str, optional
+        Controllers to run (lpv, hinf_pointing, hinf_slewing, switching); default the
+        scenario's.
+    **overrides
+        Scenario-file keys to change, validated like the file: ``stop_time_s``, ``step_s``,
+        ``plant={"disturbance_scale": 1.6}``, ``reference={...}``,
+        ``controller_parameters={...}``.
+
+    Returns
+    -------
+    list of Run
+        Per controller: ``trajectory`` (numpy arrays ``time``, ``theta_ref``, ``theta``,
+        ``omega``, ``tau_cmd``, ``tau_applied``, ``tau_dist``, ``rho``; SI units) and
+        ``metrics`` (times in s, angles in deg).
+
+    Examples
+    --------
+    >>> r = m.simulate("paper_ramp_nominal", fmus, controllers=["lpv"])   # doctest: +SKIP
+    >>> r[0].metrics["t_settle_1deg_s"]                                    # doctest: +SKIP
+    """
+    from .cosim.master import CoSimulation
+    from .cosim.run import run_scenario
+    from .cosim.scenario import resolve_scenario
+
+    sc = resolve_scenario(scenario)
+    if overrides:
+        sc = sc.with_overrides(**overrides)
+    chosen = sc.controllers if controllers is None else tuple(controllers)
+    if controllers is not None:
+        sc = sc.with_overrides(controllers=list(chosen))
+    with CoSimulation(_fmu_folder(fmus)) as sim:
+        return run_scenario(sc, sim, chosen)
+
+
+def scenarios() -> list[str]:
+    """Names of the shipped scenarios, for ``simulate``.
+
+    Examples
+    --------
+    >>> "paper_ramp_nominal" in m.scenarios()
+    True
+    """
+    from .cosim.scenario import scenario_names
+
+    return scenario_names()

@@ -1,0 +1,183 @@
+"""The `maglev-lpv` command line: one sub-command per pipeline stage, over the Python API.
+
+design → controllers/*.json → build-fmus → fmus/*.fmu → simulate → runs/*.csv, metrics.json
+`paper` runs the whole chain and writes report.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+from pathlib import Path
+
+from .design.settings import PAPER_DESIGN, STRUCTURES
+from .errors import MaglevError
+
+log = logging.getLogger("maglev_lpv")
+
+
+def _design(args: argparse.Namespace) -> int:
+    from .api import design
+
+    d = design(nu=math.radians(args.nu), grid=args.grid, structure=args.structure)
+    d.write(Path(args.out))
+    return 0
+
+
+def _build_fmus(args: argparse.Namespace) -> int:
+    from .api import build_fmus
+
+    build_fmus(Path(args.controllers), Path(args.out))
+    return 0
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from .api import simulate
+    from .cosim.run import write_runs
+    from .cosim.scenario import resolve_scenario
+
+    scenario = resolve_scenario(args.scenario)
+    log.info("scenario %s: %s", scenario.name, scenario.description)
+    write_runs(simulate(scenario, Path(args.fmus)), Path(args.out))
+    return 0
+
+
+def _paper(args: argparse.Namespace) -> int:
+    from .paper.job import run_paper
+
+    run_paper(Path(args.out))
+    return 0
+
+
+def _export_ssp(args: argparse.Namespace) -> int:
+    from .cosim.scenario import resolve_scenario
+    from .cosim.ssp import export_ssp
+
+    path = export_ssp(
+        resolve_scenario(args.scenario), Path(args.fmus), Path(args.out), args.controller
+    )
+    log.info("wrote %s", path)
+    return 0
+
+
+def _export_crosscheck(args: argparse.Namespace) -> int:
+    from .cosim.crosscheck import DEFAULT_SCENARIO, export_crosscheck
+
+    folders = export_crosscheck(
+        Path(args.fmus), Path(args.out), Path(args.scenario) if args.scenario else DEFAULT_SCENARIO
+    )
+    log.info("wrote %d cross-check model folders under %s", len(folders), args.out)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Argument parser with every sub-command (defaults from design.settings.PAPER_DESIGN)."""
+    p = argparse.ArgumentParser(prog="maglev-lpv", description=__doc__.splitlines()[0])
+    verbosity = p.add_mutually_exclusive_group()
+    verbosity.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors")
+    verbosity.add_argument(
+        "-v",
+        "--verbose",
+        action="store_true",
+        help="also the solver details (SDP sizes, Clarabel status, checks)",
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+
+    d = sub.add_parser("design", help="synthesize the H∞ and LPV controllers, write artifacts")
+    d.add_argument("--out", required=True, help="output folder (controllers/, design/)")
+    d.add_argument(
+        "--nu",
+        type=float,
+        default=PAPER_DESIGN.nu_deg_s,
+        help="LPV rate bound |ρ̇| ≤ ν [deg/s] (default %(default)g, the paper's)",
+    )
+    d.add_argument(
+        "--grid",
+        type=int,
+        default=PAPER_DESIGN.grid_points,
+        help="LPV synthesis grid points over ρ (default %(default)s)",
+    )
+    d.add_argument(
+        "--structure",
+        choices=STRUCTURES,
+        default=PAPER_DESIGN.structure,
+        help="LPV storage functions: 'both' vary (controller built at ρ̇ = 0, proven by the "
+        "closed-loop certificate) or X or Y constant (ρ̇-free within the synthesis LMIs)",
+    )
+    d.set_defaults(func=_design)
+
+    b = sub.add_parser("build-fmus", help="package plant, controllers and reference as FMUs")
+    b.add_argument("--controllers", required=True, help="folder with the controller JSON files")
+    b.add_argument("--out", required=True, help="output folder for the .fmu files")
+    b.set_defaults(func=_build_fmus)
+
+    s = sub.add_parser("simulate", help="run a scenario through the FMUs")
+    s.add_argument("scenario", help="scenario TOML file or the name of a shipped scenario")
+    s.add_argument("--fmus", required=True, help="folder with the .fmu files")
+    s.add_argument("--out", required=True, help="output folder (CSV per run, metrics.json)")
+    s.set_defaults(func=_simulate)
+
+    e = sub.add_parser("export-ssp", help="write one closed loop of a scenario as an SSP 1.0 file")
+    e.add_argument("scenario", help="scenario TOML file or shipped scenario name")
+    e.add_argument("--fmus", required=True, help="folder with the .fmu files")
+    e.add_argument("--out", required=True, help="SSP file to write (e.g. closed_loop.ssp)")
+    e.add_argument(
+        "--controller",
+        default=None,
+        help="lpv, hinf_pointing, hinf_slewing or switching (default: the "
+        "scenario's first controller)",
+    )
+    e.set_defaults(func=_export_ssp)
+
+    x = sub.add_parser("export-crosscheck", help="FMI Cross-Check folders with reference results")
+    x.add_argument("--fmus", required=True, help="folder with the .fmu files")
+    x.add_argument("--out", required=True, help="output folder (fmus/2.0/cs/<platform>/...)")
+    x.add_argument(
+        "--scenario",
+        default=None,
+        help="scenario TOML file for the inputs (default: paper_ramp_nominal)",
+    )
+    x.set_defaults(func=_export_crosscheck)
+
+    r = sub.add_parser("paper", help="design + FMUs + the paper's scenarios, report.md")
+    r.add_argument("--out", required=True, help="output folder")
+    r.set_defaults(func=_paper)
+    return p
+
+
+def configure_logging(quiet: bool = False, verbose: bool = False) -> logging.Handler:
+    """Progress lines on stderr: INFO by default, WARNING with quiet, DEBUG with verbose.
+
+    Returns the handler, which the caller removes again (main does, so that calling main from
+    Python leaves the logging set-up as it was)."""
+    level = logging.WARNING if quiet else logging.DEBUG if verbose else logging.INFO
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    handler.setLevel(level)
+    log.addHandler(handler)
+    log.setLevel(level)
+    return handler
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `maglev-lpv` console script.
+
+    Bad input and failed solves end with their message on stderr and exit code 2, not a traceback.
+    """
+    args = build_parser().parse_args(argv)
+    level = log.level
+    handler = configure_logging(args.quiet, args.verbose)
+    try:
+        return int(args.func(args))
+    except (MaglevError, FileNotFoundError) as exc:
+        print(f"maglev-lpv {args.command}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        log.removeHandler(handler)
+        log.setLevel(level)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,30 @@
+"""The exceptions of maglev-lpv: one base class, one subclass per kind of failure.
+
+Every message names the file or field, the value and the allowed values, so that the command line
+can print it as one line (exit code 2) instead of a traceback.
+"""
+
+from __future__ import annotations
+
+__all__ = ["FmuError", "MaglevError", "ParameterError", "ScenarioError", "SynthesisError"]
+
+
+class MaglevError(Exception):
+    """Base of every error maglev-lpv raises on purpose (bad input, failed solve, bad FMU)."""
+
+
+class ParameterError(MaglevError, ValueError):
+    """An input parameter is outside its allowed range (the message names field and range)."""
+
+
+class ScenarioError(MaglevError, ValueError):
+    """A scenario is invalid; the message names the file, the key and the allowed values."""
+
+
+class SynthesisError(MaglevError, RuntimeError):
+    """An SDP failed (infeasible, numerical trouble, solver status) or its solution did not
+    verify a posteriori (LMI eigenvalues, closed-loop poles, H∞ norm, certificate)."""
+
+
+class FmuError(MaglevError, RuntimeError):
+    """An FMU is missing, lacks a variable the master needs, or failed during a run."""

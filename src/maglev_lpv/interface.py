@@ -1,0 +1,45 @@
+"""The contract between the stages: controller and FMU names, the FMUs' signal names, and the
+paper's slew reference as the default of every reference.
+
+design writes controller files named after CONTROLLER_FMUS' keys, fmu_src builds the FMUs named
+after its values, cosim connects them by the variable names below. The FMU runtime cannot import
+this module (it runs inside the FMUs with numpy and the standard library only); a test checks that
+its variable tables match these names.
+"""
+
+from __future__ import annotations
+
+import math
+
+CONTROLLER_FMUS = {
+    "lpv": "LpvController",
+    "hinf_pointing": "HinfPointingController",
+    "hinf_slewing": "HinfSlewingController",
+    "switching": "SwitchingController",
+}
+"""Controller name (scenarios, controller files) → FMU model name."""
+
+CONTROLLER_FILES = ("hinf_pointing", "hinf_slewing", "lpv")
+"""Controllers that have a data file `<name>.json` (the switching baseline uses the two H∞ ones)."""
+
+PLANT_FMU = "MagLevPlant"
+REFERENCE_FMU = "SlewReference"
+FMU_MODELS = (PLANT_FMU, *CONTROLLER_FMUS.values(), REFERENCE_FMU)
+"""Every FMU model name, in build order."""
+
+CONTROLLER_INPUTS = ("theta_ref", "theta_final", "theta")  # [rad]
+CONTROLLER_OUTPUTS = ("tau_cmd", "rho")  # [N·m], [rad]
+PLANT_INPUTS = ("tau_cmd",)  # [N·m]
+PLANT_OUTPUTS = ("theta", "omega", "tau_applied", "tau_dist")  # [rad], [rad/s], [N·m], [N·m]
+REFERENCE_OUTPUTS = ("theta_ref", "theta_final")  # [rad]
+PLANT_INITIAL_STATE = ("theta0", "omega0")  # plant FMU parameters besides the plant constants
+
+PAPER_RAMP = {
+    "t_start": 20.0,  # [s]
+    "rate": math.radians(1.0),  # [rad/s]
+    "theta_start": 0.0,  # [rad]
+    "theta_end": math.pi,  # [rad]
+    "step": False,
+}
+"""The paper's slew (180° at 1 °/s from t = 20 s) as SlewReference FMU parameters [SI]: the start
+values of that FMU and the defaults of a scenario's reference."""

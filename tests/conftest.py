@@ -1,0 +1,51 @@
+"""Session fixtures and marks of the test suite: one FMU set, built once per session.
+
+Helpers (test controllers, the fmpy driver, interop limits) are in support.py.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+import support
+from maglev_lpv.fmu_src.build import build_fmus
+
+
+@dataclass(frozen=True)
+class BuiltFmus:
+    """The FMU set of the session: root/controllers (support.write_controllers), root/fmus."""
+
+    root: Path
+    paths: dict[str, Path]  # model name → .fmu
+
+    @property
+    def folder(self) -> Path:
+        return self.root / "fmus"
+
+    @property
+    def controllers(self) -> Path:
+        return self.root / "controllers"
+
+
+@pytest.fixture(scope="session")
+def built(tmp_path_factory: pytest.TempPathFactory) -> BuiltFmus:
+    """All six FMUs, built once per session from the hand-made test controllers."""
+    root = tmp_path_factory.mktemp("fmus")
+    controllers = support.write_controllers(root / "controllers")
+    return BuiltFmus(root, build_fmus(controllers, root / "fmus"))
+
+
+@pytest.fixture
+def open_fmu():
+    """Factory fixture: open_fmu(path, name) -> support.Fmu; every instance closed at teardown."""
+    opened: list[support.Fmu] = []
+
+    def factory(path: Path, instance_name: str = "instance") -> support.Fmu:
+        opened.append(support.Fmu(path, instance_name))
+        return opened[-1]
+
+    yield factory
+    for f in opened:
+        f.close()

@@ -1,0 +1,182 @@
+"""The installed package: one maglev_lpv namespace, a wheel that holds every file the code reads
+at run time, and the layering rules between the stages (checked on the source)."""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import subprocess
+import sys
+import venv
+import zipfile
+from pathlib import Path
+
+import pytest
+from maglev_lpv.cosim.scenario import SCENARIO_DIR
+from maglev_lpv.fmu_src.build import RUNTIME_DIR
+
+import maglev_lpv
+
+ROOT = Path(__file__).resolve().parent.parent
+STAGES = {
+    "design": ROOT / "design",
+    "cosim": ROOT / "cosim",
+    "fmu_src": ROOT / "fmu_src",
+    "top": ROOT / "src" / "maglev_lpv",
+}
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory) -> Path:
+    """A wheel built from the checkout, as pip builds it for `pip install .`."""
+    out = tmp_path_factory.mktemp("wheel")
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(ROOT)],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
+    (path,) = out.glob("maglev_lpv-*.whl")
+    return path
+
+
+def imported_modules(path: Path) -> set[str]:
+    """Absolute names of the modules a source file imports (relative imports resolved)."""
+    rel = path.relative_to(ROOT)
+    parts = list(rel.with_suffix("").parts)
+    package = ["maglev_lpv", *parts[2:-1]] if parts[0] == "src" else ["maglev_lpv", *parts[:-1]]
+    if path.name == "__init__.py":
+        package = package  # the package itself
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = package[: len(package) - node.level + 1] if node.level else []
+            module = ".".join([*base, node.module] if node.module else base)
+            names.add(module)
+            names |= {f"{module}.{a.name}" for a in node.names}
+    return names
+
+
+@pytest.mark.slow
+def test_wheel_holds_everything_read_at_run_time(wheel):
+    names = set(zipfile.ZipFile(wheel).namelist())
+    assert not [n for n in names if n.split("/")[0] in ("design", "cosim", "fmu_src", "tests")]
+    for toml in SCENARIO_DIR.glob("*.toml"):
+        assert f"maglev_lpv/cosim/scenarios/{toml.name}" in names
+    for src in RUNTIME_DIR.glob("*.py"):  # the builder copies these into every FMU
+        assert f"maglev_lpv/fmu_src/runtime/{src.name}" in names
+    for stage, folder in STAGES.items():
+        for src in folder.rglob("*.py"):
+            rel = src.relative_to(folder).as_posix()
+            prefix = "maglev_lpv" if stage == "top" else f"maglev_lpv/{stage}"
+            assert f"{prefix}/{rel}" in names, rel
+    entry = next(n for n in names if n.endswith("entry_points.txt"))
+    assert "maglev-lpv = maglev_lpv.cli:main" in zipfile.ZipFile(wheel).read(entry).decode()
+
+
+@pytest.mark.slow
+def test_wheel_installs_one_namespace(wheel, tmp_path):
+    """In a fresh environment (the dependencies from this one): maglev_lpv imports from the
+    installed wheel, `import design` fails, and the API lists the shipped scenarios."""
+    env = tmp_path / "venv"
+    venv.create(env, system_site_packages=True, with_pip=False)
+    python = env / "bin" / "python"
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "--python",
+            str(python),
+            "install",
+            "-q",
+            "--no-deps",
+            str(wheel),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
+    code = (
+        "import maglev_lpv as m, pathlib; print(pathlib.Path(m.__file__).parent.parent.name,"
+        " m.scenarios())"
+    )
+    run = subprocess.run(
+        [str(python), "-I", "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=120
+    )
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.startswith("site-packages") and "paper_ramp_nominal" in run.stdout
+    for name in ("design", "cosim", "fmu_src"):
+        run = subprocess.run(
+            [str(python), "-I", "-c", f"import {name}"],
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,
+            timeout=60,
+        )
+        assert run.returncode != 0 and "ModuleNotFoundError" in run.stderr, name
+
+
+def test_design_is_the_function_after_every_import():
+    for module in (
+        "maglev_lpv.design.lpv",
+        "maglev_lpv.design.pipeline",
+        "maglev_lpv.cli",
+        "maglev_lpv.paper.job",
+    ):
+        importlib.import_module(module)
+    assert callable(maglev_lpv.design) and maglev_lpv.design.__module__ == "maglev_lpv.api"
+
+
+@pytest.mark.parametrize("src", sorted(STAGES["cosim"].rglob("*.py")), ids=lambda p: p.name)
+def test_cosim_imports_neither_the_fmu_builder_nor_the_design_pipeline(src):
+    """cosim runs scenarios on FMUs and reads controller files: the later stage imports no
+    FMU code and runs no design."""
+    banned = (
+        "maglev_lpv.fmu_src",
+        "maglev_lpv.design.pipeline",
+        "maglev_lpv.design.lpv",
+        "maglev_lpv.design.hinf",
+        "maglev_lpv.design.lmi",
+        "maglev_lpv.api",
+        "maglev_lpv.paper",
+        "maglev_lpv.cli",
+    )
+    bad = sorted(m for m in imported_modules(src) if m.startswith(banned))
+    assert not bad, bad
+
+
+@pytest.mark.parametrize("src", sorted(STAGES["design"].rglob("*.py")), ids=lambda p: p.name)
+def test_design_imports_no_later_stage(src):
+    bad = sorted(
+        m
+        for m in imported_modules(src)
+        if m.startswith(
+            (
+                "maglev_lpv.cosim",
+                "maglev_lpv.fmu_src",
+                "maglev_lpv.api",
+                "maglev_lpv.paper",
+                "maglev_lpv.cli",
+            )
+        )
+    )
+    assert not bad, bad
+
+
+def test_no_absolute_imports_of_the_stages_inside_the_package():
+    for folder in STAGES.values():
+        for src in folder.rglob("*.py"):
+            text = src.read_text()
+            for top in ("design", "cosim", "fmu_src", "maglev_lpv"):
+                assert f"\nfrom {top}." not in text and f"\nimport {top}." not in text, src
+
+
+def test_ci_runs_exactly_the_readme_test_command():
+    readme = (ROOT / "README.md").read_text().split("```bash\n", 1)[1].split("```", 1)[0]
+    main_job, tests = (line.split("#", 1)[0].strip() for line in readme.strip().splitlines())
+    assert main_job.startswith("bash .ci/setup && ") and tests.startswith("bash .ci/setup && ")
+    ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()
+    assert ci[-1] == tests
