@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import importlib
+import site
 import subprocess
 import sys
 import venv
@@ -78,11 +79,19 @@ def test_wheel_holds_everything_read_at_run_time(wheel):
 
 @pytest.mark.slow
 def test_wheel_installs_one_namespace(wheel, tmp_path):
-    """In a fresh environment (the dependencies from this one): maglev_lpv imports from the
-    installed wheel, `import design` fails, and the API lists the shipped scenarios."""
+    """In a fresh environment (the dependencies from this one, behind its own site-packages):
+    maglev_lpv imports from the installed wheel, `import design` fails, and the API lists the
+    shipped scenarios."""
     env = tmp_path / "venv"
-    venv.create(env, system_site_packages=True, with_pip=False)
+    venv.create(env, with_pip=False)
     python = env / "bin" / "python"
+    own = subprocess.run(
+        [str(python), "-c", "import site; print(site.getsitepackages()[0])"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    (Path(own) / "dependencies.pth").write_text("\n".join(site.getsitepackages()) + "\n")
     subprocess.run(
         [
             sys.executable,
@@ -100,14 +109,14 @@ def test_wheel_installs_one_namespace(wheel, tmp_path):
         timeout=300,
     )
     code = (
-        "import maglev_lpv as m, pathlib; print(pathlib.Path(m.__file__).parent.parent.name,"
+        "import maglev_lpv as m, pathlib; print(pathlib.Path(m.__file__).parent.parent,"
         " m.scenarios())"
     )
     run = subprocess.run(
         [str(python), "-I", "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=120
     )
     assert run.returncode == 0, run.stderr
-    assert run.stdout.startswith("site-packages") and "paper_ramp_nominal" in run.stdout
+    assert run.stdout.startswith(own) and "paper_ramp_nominal" in run.stdout
     for name in ("design", "cosim", "fmu_src"):
         run = subprocess.run(
             [str(python), "-I", "-c", f"import {name}"],
