@@ -1,14 +1,17 @@
 """The closed loop simulated without FMUs (scipy): the independent check of the co-simulation.
 
-Plant: J θ̈ = sat(τ_cmd) + s·(τ_d0 + τ_d1 sin θ), integrated with DOP853 at tight tolerances over
-each communication step, the torque held constant over the step (zero-order hold).
+Plant: J θ̈ = sat(τ_cmd) + σ·s·(τ_d0 + τ_d1 sin θ), integrated with DOP853 at tight tolerances
+over each communication step, the torque held constant over the step (zero-order hold).
 Controller: the continuous-time controller of its JSON file, discretized exactly (ZOH) at the
 communication step h, with the timing of the controller FMUs as the master uses them (see
 cosim.master): sampled at t_k with e_k = θ_ref(t_k) − θ(t_k),
     x_k+1 = A_d x_k + B_d e_k,   τ_k = C x_k+1 + D e_k   (τ_k held on [t_k, t_k + h)),
 for a scheduled table with (A, B, C, D) interpolated at ρ_k = |θ_k − θ_final| (wrapped to [0, π],
-clipped to the table) before the discretization. SwitchedController mirrors the switching
-baseline documented in fmu_src/runtime/slaves.py.
+clipped to the table) before the discretization (ρ_k = |θ_ref(t_k) − θ_final| when scheduled on
+the reference). SwitchedController mirrors the switching baseline of the controller FMUs.
+Anti-windup as the controller FMUs document it: when |τ_k| > τ_max and the change of the slowest
+real controller mode pushes τ_k further out, that change is dropped; the projector onto the mode
+is computed here independently (scipy's left and right eigenvectors).
 """
 
 from __future__ import annotations
@@ -18,9 +21,9 @@ from typing import Protocol
 
 import numpy as np
 from scipy.integrate import solve_ivp
-from scipy.linalg import expm
+from scipy.linalg import eig, expm
 
-from ..design.artifacts import ControllerTable
+from ..design.artifacts import ControllerTable, interpolate
 from ..design.plant import MagLevPlant
 from .scenario import Scenario
 from .trajectory import Trajectory
@@ -41,6 +44,21 @@ def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]
     return E[:n, :n], E[:n, n:]
 
 
+def slow_mode_projector(A: np.ndarray) -> np.ndarray:
+    """Π = v wᴴ/(wᴴ v) for the eigenvalue of A with the largest real part (v right, w left
+    eigenvector); zero if that eigenvalue is complex or repeated."""
+    lam, left, right = eig(A, left=True, right=True)
+    i = int(np.argmax(lam.real))
+    size = max(abs(lam[i]), 1e-300)
+    others = np.delete(lam, i)
+    if abs(lam[i].imag) > 1e-9 * size or (
+        others.size and np.min(abs(others - lam[i])) < 1e-6 * size
+    ):
+        return np.zeros_like(A)
+    v, w = right[:, i], left[:, i].conj()
+    return np.real(np.outer(v, w) / (w @ v))
+
+
 class ControlLaw(Protocol):
     """A sampled controller with the controller FMUs' interface."""
 
@@ -52,13 +70,24 @@ class ControlLaw(Protocol):
 
 
 class SampledController:
-    """A controller table discretized by ZOH at step h [s]; ρ-scheduled if the table has a grid."""
+    """A controller table discretized by ZOH at step h [s]; ρ-scheduled if the table has a grid.
 
-    def __init__(self, table: ControllerTable, h: float) -> None:
-        self.table, self.h = table, h
+    tau_max [N·m]: the anti-windup's limit (None: no anti-windup); on_reference: ρ from θ_ref
+    instead of the measured θ.
+    """
+
+    def __init__(
+        self,
+        table: ControllerTable,
+        h: float,
+        tau_max: float | None = None,
+        on_reference: bool = False,
+    ) -> None:
+        self.table, self.h, self.tau_max, self.on_reference = table, h, tau_max, on_reference
         self.scheduled = table.rho.size > 1
         if not self.scheduled:
             self.Ad, self.Bd = zoh(table.A[0], table.B[0], h)
+        self.P = np.array([slow_mode_projector(A) for A in table.A])
         self.x = np.zeros(table.A.shape[1])
 
     def clip(self, rho: float) -> float:
@@ -76,12 +105,20 @@ class SampledController:
             Ad, Bd = zoh(A, B, self.h)
         else:
             Ad, Bd, C, D = self.Ad, self.Bd, self.table.C[0], self.table.D[0]
-        self.x = Ad @ self.x + Bd[:, 0] * e
-        return float(C[0] @ self.x + D[0, 0] * e)
+        x = Ad @ self.x + Bd[:, 0] * e
+        tau = float(C[0] @ x + D[0, 0] * e)
+        if self.tau_max is not None and abs(tau) > self.tau_max:
+            (P,) = interpolate(self.table.rho, (self.P,), rho)
+            slow = P @ (x - self.x)
+            if float(C[0] @ slow) * tau > 0:
+                x = x - slow
+                tau = float(C[0] @ x + D[0, 0] * e)
+        self.x = x
+        return tau
 
     def step(self, theta_ref: float, theta_final: float, theta: float) -> tuple[float, float]:
         """One sample at t_k: (τ_k, ρ_k) with the timing of the module docstring."""
-        rho = scheduling(theta, theta_final)
+        rho = scheduling(theta_ref if self.on_reference else theta, theta_final)
         return self.advance(theta_ref - theta, rho), self.clip(rho)
 
 
@@ -101,8 +138,12 @@ class SwitchedController:
         rho_switch: float,
         rho_hysteresis: float,
         bumpless: bool = True,
+        tau_max: float | None = None,
     ) -> None:
-        self.laws = (SampledController(slewing, h), SampledController(pointing, h))
+        self.laws = (
+            SampledController(slewing, h, tau_max),
+            SampledController(pointing, h, tau_max),
+        )
         self.rho_switch, self.rho_hysteresis, self.bumpless = rho_switch, rho_hysteresis, bumpless
         self.mode: int | None = None  # 0 slewing, 1 pointing; None before the first sample
         self.tau = 0.0
@@ -171,19 +212,22 @@ def control_law(
     controller: str,
     tables: dict[str, ControllerTable],
     h: float,
-    switching: dict[str, float | bool] | None = None,
+    parameters: dict[str, float | bool] | None = None,
 ) -> ControlLaw:
     """The in-process law of a scenario controller name ("lpv", "hinf_pointing", "hinf_slewing",
-    "switching") from the tables by name; `switching`: rho_switch, rho_hysteresis [rad] and
-    bumpless of the switching baseline (required for "switching")."""
+    "switching") from the tables by name, with the controller FMU's parameters: anti_windup and
+    tau_max [N·m], schedule (LPV: 0 measured θ, 1 reference), rho_switch, rho_hysteresis [rad]
+    and bumpless (switching, then required)."""
+    p = parameters or {}
+    tau_max = float(p["tau_max"]) if p.get("anti_windup") else None
     if controller != "switching":
-        return SampledController(tables[controller], h)
-    s = switching or {}
+        return SampledController(tables[controller], h, tau_max, int(p.get("schedule", 0)) == 1)
     return SwitchedController(
         tables["hinf_slewing"],
         tables["hinf_pointing"],
         h,
-        float(s["rho_switch"]),
-        float(s["rho_hysteresis"]),
-        bool(s.get("bumpless", True)),
+        float(p["rho_switch"]),
+        float(p["rho_hysteresis"]),
+        bool(p.get("bumpless", True)),
+        tau_max,
     )

@@ -72,7 +72,7 @@ def scenario_parameters(scenario: Scenario, controller: str) -> dict[str, dict[s
     """Component name → {FMU parameter: value [SI]} for `controller` in `scenario`."""
     return {
         REFERENCE: scenario.reference.fmu_parameters(),
-        CONTROLLER: dict(scenario.controller_parameters.get(controller, {})),
+        CONTROLLER: scenario.controller_fmu_parameters(controller),
         PLANT: scenario.plant_parameters(),
     }
 

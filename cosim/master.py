@@ -24,6 +24,7 @@ fmi2Reset for the next run.
 
 from __future__ import annotations
 
+import json
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
@@ -35,6 +36,7 @@ from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2True, fmi2ValueReference
 
 from ..errors import FmuError
 from ..interface import (
+    CONTROLLER_DATA,
     CONTROLLER_FMUS,
     CONTROLLER_INPUTS,
     CONTROLLER_OUTPUTS,
@@ -107,16 +109,11 @@ class Slave:
     ) -> None:
         """(Reset if used before,) set parameters, initialize at t = 0 with `inputs` (in the
         order of `u`, if given) and read the outputs."""
-        for name in parameters:
-            if name not in self.parameters:
-                raise FmuError(
-                    f"parameter {name!r} does not exist in {self.path.name}: "
-                    f"allowed {', '.join(self.parameters)}"
-                )
+        values = {name: self._typed(name, value) for name, value in parameters.items()}
         if not self._fresh:
             self.fmu.reset()
         self._fresh = False
-        for name, value in parameters.items():
+        for name, value in values.items():
             v = self.variables[name]
             setter = {
                 "Real": self.fmu.setReal,
@@ -133,6 +130,41 @@ class Slave:
             self.set()
         self.fmu.exitInitializationMode()
         self.get()
+
+    def _typed(self, name: str, value: float | int | bool | str) -> float | int | bool | str:
+        """`value` as the FMU parameter `name`'s type; FmuError if it has no such parameter or
+        the value does not fit the type (numbers for Real, integral numbers for Integer, true/false
+        for Boolean)."""
+        if name not in self.parameters:
+            raise FmuError(
+                f"parameter {name!r} does not exist in {self.path.name}: "
+                f"allowed {', '.join(self.parameters)}"
+            )
+        kind = self.variables[name].type
+        number = isinstance(value, int | float) and not isinstance(value, bool)
+        if kind == "Real" and number:
+            return float(value)
+        if kind in ("Integer", "Enumeration") and number and float(value).is_integer():
+            return int(value)
+        if kind == "Boolean" and isinstance(value, bool):
+            return value
+        if kind == "String" and isinstance(value, str):
+            return value
+        allowed = {
+            "Real": "a number",
+            "Integer": "an integer",
+            "Enumeration": "an integer",
+            "Boolean": "true or false",
+            "String": "a string",
+        }[kind]
+        raise FmuError(
+            f"{self.path.name}: parameter {name} = {value!r} is invalid: allowed {allowed}"
+        )
+
+    def resource_json(self, name: str) -> dict | None:
+        """The FMU's resources/<name> as JSON (None if it has no such file)."""
+        path = Path(self._unzip) / "resources" / name
+        return json.loads(path.read_text()) if path.is_file() else None
 
     def set(self) -> None:
         """Write the input array `u` to the FMU."""
@@ -205,7 +237,7 @@ class CoSimulation:
         ref.initialize(scenario.reference.fmu_parameters())
         plant.initialize(scenario.plant_parameters())
         ctrl.initialize(
-            scenario.controller_parameters.get(controller, {}), (ref.y[0], ref.y[1], plant.y[0])
+            scenario.controller_fmu_parameters(controller), (ref.y[0], ref.y[1], plant.y[0])
         )
         n, h = scenario.n_steps, scenario.step
         rows = np.empty((n + 1, len(COLUMNS)))
@@ -214,6 +246,25 @@ class CoSimulation:
         else:
             self._gauss_seidel(ref, ctrl, plant, rows, h)
         return Trajectory(*rows.T.copy())
+
+    def controller_tables(self, controller: str) -> list[dict]:
+        """What the controller's FMU carries in resources/ of each controller table: name, γ,
+        number of ρ entries and representation ("lti", "grid", "dense"; "" if not recorded)."""
+        slave = self.slave(CONTROLLER_FMUS[controller])
+        info = []
+        for name in CONTROLLER_DATA[controller]:
+            data = slave.resource_json(f"{name}.json") or {}
+            entries = len(data.get("rho", []))
+            kind = "lti" if entries == 1 else data.get("representation", "")
+            info.append(
+                {
+                    "name": name,
+                    "gamma": data.get("gamma"),
+                    "entries": entries,
+                    "representation": kind,
+                }
+            )
+        return info
 
     @staticmethod
     def _gauss_seidel(ref: Slave, ctrl: Slave, plant: Slave, rows: np.ndarray, h: float) -> None:

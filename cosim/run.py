@@ -7,7 +7,7 @@ import logging
 import math
 import time
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from .master import CoSimulation
@@ -27,6 +27,7 @@ class Run:
     trajectory: Trajectory
     metrics: dict[str, float | None]
     seconds: float  # wall-clock time of the simulation [s]
+    tables: list[dict] = field(default_factory=list)  # CoSimulation.controller_tables
 
     @property
     def csv(self) -> str:
@@ -39,7 +40,15 @@ class Run:
             "scenario": self.scenario.name,
             "controller": self.controller,
             "csv": self.csv,
+            "step_s": self.scenario.step,
             "disturbance_scale": self.scenario.disturbance_scale,
+            "disturbance_sign": self.scenario.disturbance_sign,
+            "anti_windup": self.scenario.anti_windup,
+            "controller_parameters": dict(
+                self.scenario.controller_parameters.get(self.controller, {})
+            ),
+            "table_representation": "+".join(t["representation"] for t in self.tables),
+            "table_entries": [t["entries"] for t in self.tables],
             **self.metrics,
         }
 
@@ -77,7 +86,7 @@ def run_one(scenario: Scenario, sim: CoSimulation, controller: str) -> Run:
         summary_line(metrics),
         extra={"run": f"{scenario.name} @ {scenario.step:g} s / {controller}", "seconds": seconds},
     )
-    return Run(scenario, controller, traj, metrics, seconds)
+    return Run(scenario, controller, traj, metrics, seconds, sim.controller_tables(controller))
 
 
 def run_scenario(

@@ -7,6 +7,7 @@ and controller parameters in SI under their FMU names)::
     controllers = ["lpv", "hinf_pointing", "hinf_slewing", "switching"]
     stop_time_s = 600.0            # simulated time [s]
     step_s = 0.1                   # communication step = controller sample time [s]
+    anti_windup = false            # the controllers' anti-windup (all of them)
 
     [reference]
     profile = "ramp"               # "ramp" or "step"
@@ -16,12 +17,15 @@ and controller parameters in SI under their FMU names)::
     final_deg = 180.0              # final attitude θ_final [deg]
 
     [plant]                        # MagLevPlant.fmu parameters [SI]
-    disturbance_scale = 1.6        # also J, tau_max, tau_d0, tau_d1, theta0, omega0
+    disturbance_scale = 1.6        # also disturbance_sign (+1 as printed, -1 opposing the
+                                   # slew), J, tau_max, tau_d0, tau_d1, theta0, omega0
 
     [controller_parameters.switching]
     rho_switch = 0.35              # controller FMU parameters [SI], by FMU variable name
+                                   # (numbers or true/false), e.g. lpv.schedule = 1
 
 The plant starts at rest at the reference's start attitude unless ``theta0``/``omega0`` are given.
+Every controller FMU gets the plant's ``tau_max`` (the anti-windup's limit) and ``anti_windup``.
 The scenario's name is the file name without ``.toml``.
 """
 
@@ -48,6 +52,7 @@ TOP_KEYS = (
     "controllers",
     "stop_time_s",
     "step_s",
+    "anti_windup",
     "reference",
     "plant",
     "controller_parameters",
@@ -111,8 +116,9 @@ class Scenario:
     stop_time: float = 600.0  # [s]
     step: float = 0.1  # [s]
     plant: dict[str, float] = field(default_factory=dict)  # MagLevPlant.fmu parameters [SI]
-    controller_parameters: dict[str, dict[str, float]] = field(default_factory=dict)
+    controller_parameters: dict[str, dict[str, float | bool]] = field(default_factory=dict)
     description: str = ""
+    anti_windup: bool = False  # the anti-windup of every controller FMU
 
     @property
     def n_steps(self) -> int:
@@ -138,9 +144,23 @@ class Scenario:
         """Initial rate [rad/s]."""
         return self.plant.get("omega0", 0.0)
 
+    @property
+    def disturbance_sign(self) -> float:
+        """Disturbance direction σ: +1 as printed in the paper, −1 opposing the slew."""
+        return self.plant_model().disturbance_sign
+
     def plant_parameters(self) -> dict[str, float]:
         """All MagLevPlant.fmu parameters for this scenario [SI]."""
         return {**self.plant_model().to_dict(), "theta0": self.theta0, "omega0": self.omega0}
+
+    def controller_fmu_parameters(self, controller: str) -> dict[str, float | bool]:
+        """The parameters of `controller`'s FMU [SI]: the plant's tau_max, anti_windup, then the
+        scenario's own controller_parameters."""
+        return {
+            "tau_max": self.plant_model().tau_max,
+            "anti_windup": self.anti_windup,
+            **self.controller_parameters.get(controller, {}),
+        }
 
     def to_toml(self) -> dict[str, object]:
         """The scenario as the dict of a scenario file (parse_scenario(to_toml()) == self)."""
@@ -149,6 +169,7 @@ class Scenario:
             "controllers": list(self.controllers),
             "stop_time_s": self.stop_time,
             "step_s": self.step,
+            "anti_windup": self.anti_windup,
             "reference": self.reference.to_toml(),
             "plant": dict(self.plant),
             "controller_parameters": {c: dict(p) for c, p in self.controller_parameters.items()},
@@ -203,6 +224,21 @@ def _number(source: str, key: str, value: object, positive: bool = False) -> flo
     return float(value)
 
 
+def _number_or_bool(source: str, key: str, value: object) -> float | bool:
+    if isinstance(value, bool):
+        return value
+    ok = isinstance(value, int | float) and math.isfinite(value)
+    if not ok:
+        _fail(source, key, value, "a finite number or true/false")
+    return float(value)
+
+
+def _bool(source: str, key: str, value: object) -> bool:
+    if not isinstance(value, bool):
+        _fail(source, key, value, "true or false")
+    return value
+
+
 def _table(source: str, key: str, value: object) -> dict:
     if not isinstance(value, dict):
         _fail(source, key, value, "a table")
@@ -253,7 +289,7 @@ def parse_scenario(d: dict, name: str, source: str = "<scenario>") -> Scenario:
     _check_keys(source, "controller_parameters", params, tuple(CONTROLLER_FMUS))
     params = {
         c: {
-            k: _number(source, f"controller_parameters.{c}.{k}", v)
+            k: _number_or_bool(source, f"controller_parameters.{c}.{k}", v)
             for k, v in _table(source, f"controller_parameters.{c}", p).items()
         }
         for c, p in params.items()
@@ -266,6 +302,7 @@ def parse_scenario(d: dict, name: str, source: str = "<scenario>") -> Scenario:
         step=step,
         plant=plant,
         controller_parameters=params,
+        anti_windup=_bool(source, "anti_windup", d.get("anti_windup", DEFAULTS.anti_windup)),
         description=str(d.get("description", "")),
     )
     try:

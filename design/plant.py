@@ -1,6 +1,9 @@
 """MagLev 1-DOF CubeSat testbed: the one source of truth for the plant constants.
 
-J θ̈ = sat(τ_cmd) + τ_d,   τ_d = s · (τ_d0 + τ_d1 sin θ)
+J θ̈ = sat(τ_cmd) + τ_d,   τ_d = σ · s · (τ_d0 + τ_d1 sin θ)
+
+σ = +1 is the disturbance as the paper prints it (it pushes along a 0 → 180° slew); σ = −1 opposes
+that slew, the direction that the paper's simulation results fit (see the report).
 
 All values in SI units: kg·m², N·m, rad. Design, FMUs and co-simulation all read them from here
 (the FMU builder copies them into each FMU's resources, so the FMU runtime needs no import of this
@@ -44,7 +47,8 @@ class MagLevPlant:
 
     J: moment of inertia [kg·m²]; tau_max: thruster torque limit [N·m];
     tau_d0: constant disturbance torque [N·m]; tau_d1: amplitude of the sin θ torque [N·m];
-    disturbance_scale: factor s on the whole disturbance (1.0 nominal, 1.6 robustness case).
+    disturbance_scale: factor s on the whole disturbance (1.0 nominal, 1.6 robustness case);
+    disturbance_sign: σ = +1 (as printed in the paper) or −1 (opposing a 0 → 180° slew).
     """
 
     J: float = 0.006
@@ -52,6 +56,7 @@ class MagLevPlant:
     tau_d0: float = 2.5e-6
     tau_d1: float = 1.6e-6
     disturbance_scale: float = 1.0
+    disturbance_sign: float = 1.0
 
     def __post_init__(self) -> None:
         require_positive("J", self.J)
@@ -60,6 +65,8 @@ class MagLevPlant:
         require_finite("tau_d1", self.tau_d1)
         ok = math.isfinite(self.disturbance_scale) and self.disturbance_scale >= 0
         require(ok, "disturbance_scale", self.disturbance_scale, "a finite number >= 0")
+        sign = self.disturbance_sign
+        require(sign in (1.0, -1.0), "disturbance_sign", sign, "+1 (as printed) or -1 (opposing)")
 
     def saturate(self, tau_cmd: float | np.ndarray) -> float | np.ndarray:
         """Thruster saturation: clip the commanded torque to [-tau_max, tau_max] [N·m]."""
@@ -67,7 +74,8 @@ class MagLevPlant:
 
     def disturbance(self, theta: float | np.ndarray) -> float | np.ndarray:
         """Disturbance torque τ_d(θ) [N·m] at attitude θ [rad]."""
-        return self.disturbance_scale * (self.tau_d0 + self.tau_d1 * np.sin(theta))
+        s = self.disturbance_sign * self.disturbance_scale
+        return s * (self.tau_d0 + self.tau_d1 * np.sin(theta))
 
     def linear_ss(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Linear model P(s) = 1/(J s²) from torque [N·m] to θ [rad]; states (θ, ω)."""

@@ -160,8 +160,24 @@ def test_simulate_command_writes_csv_and_metrics(fmus, tmp_path, capsys):
         ("quick", "hinf_pointing"),
     ]
     for e in entries:
-        assert list(e) == ["scenario", "controller", "csv", "disturbance_scale", *METRIC_KEYS]
-        assert e["disturbance_scale"] == 1.6
+        assert list(e) == [
+            "scenario",
+            "controller",
+            "csv",
+            "step_s",
+            "disturbance_scale",
+            "disturbance_sign",
+            "anti_windup",
+            "controller_parameters",
+            "table_representation",
+            "table_entries",
+            *METRIC_KEYS,
+        ]
+        assert e["disturbance_scale"] == 1.6 and e["disturbance_sign"] == 1.0
+        assert e["anti_windup"] is False and e["controller_parameters"] == {}
+    assert [e["table_entries"] for e in entries] == [[3], [1]]
+    assert [e["table_representation"] for e in entries] == ["", "lti"]
+    for e in entries:
         lines = (out / e["csv"]).read_text().splitlines()
         assert lines[0] == ",".join(COLUMNS) and len(lines) == 202
     assert main(["simulate", str(path), "--fmus", str(fmus / "fmus"), "--out", str(out)]) == 0

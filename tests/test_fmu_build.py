@@ -59,7 +59,7 @@ def test_model_description_content(fmus: dict[str, Path], name: str) -> None:
         assert v.variability is not None and v.causality in {"parameter", "input", "output"}
         if v.causality == "parameter":
             assert v.variability in {"fixed", "tunable"} and v.start is not None
-        if v.type == "Real" and v.name != "disturbance_scale":
+        if v.type == "Real" and v.name not in ("disturbance_scale", "disturbance_sign"):
             assert v.unit in units
     assert len(md.initialUnknowns) == len(md.outputs) > 0
 

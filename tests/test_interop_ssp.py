@@ -58,6 +58,7 @@ def test_archive_layout_schema_connectors_units(ssp, fmus) -> None:
         "resources/LpvController.fmu",
         "resources/MagLevPlant.fmu",
         "resources/reference.ssv",
+        "resources/controller.ssv",
         "resources/plant.ssv",
     }
     ssd = read_ssd(str(ssp), validate=True)  # SSP 1.0 schema (fmpy ships the XSDs)

@@ -60,6 +60,32 @@ def zoh(a: np.ndarray, b: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]
     return e[:n, :n], e[:n, n:]
 
 
+def slow_mode_projector(a: np.ndarray) -> np.ndarray:
+    """Spectral projector Π = v wᵀ/(wᵀv) onto the slowest mode (largest real part) of ẋ = a x.
+
+    v, w: right and left eigenvectors of that eigenvalue (Π does not depend on their scaling).
+    Zero when the slowest eigenvalue is complex or repeated (no single real mode to freeze) or
+    its eigenvectors are ill-conditioned.
+    """
+    n = a.shape[0]
+    zero = np.zeros((n, n))
+    if n == 0:
+        return zero
+    lam, vecs = np.linalg.eig(a)
+    i = int(np.argmax(lam.real))
+    li = lam[i]
+    size = max(abs(li), 1e-300)
+    if abs(li.imag) > 1e-9 * size:
+        return zero
+    others = np.delete(lam, i)
+    if others.size and np.min(np.abs(others - li)) < 1e-6 * size:
+        return zero
+    if np.linalg.cond(vecs) > 1e12:
+        return zero
+    w = np.linalg.inv(vecs)[i]  # left eigenvector with w v = 1
+    return np.outer(vecs[:, i], w).real
+
+
 def attitude_error(theta: float, theta_final: float) -> float:
     """ρ = |θ − θ_final| wrapped to [0, π] [rad]."""
     d = math.fmod(abs(theta - theta_final), 2.0 * math.pi)
@@ -101,6 +127,7 @@ class ControllerData:
         self._grid = self.rho.tolist()  # Python floats: bisect and min/max instead of numpy calls
         self._lo, self._hi = self._grid[0], self._grid[-1]
         self._zoh_cache: dict[tuple[float, float], tuple[np.ndarray, ...]] = {}
+        self.P = np.array([slow_mode_projector(x) for x in self.A])  # anti-windup projectors
 
     @property
     def scheduled(self) -> bool:
@@ -113,16 +140,27 @@ class ControllerData:
             return rho
         return min(max(rho, self._lo), self._hi)
 
+    def _weights(self, rho: float) -> tuple[int, float]:
+        """(i, t): ρ (clipped) lies a fraction t of the way from entry i to entry i + 1."""
+        r = self.clip(rho)
+        grid = self._grid  # bisect_left = np.searchsorted(side="left"); same index, same t
+        i = min(max(bisect.bisect_left(grid, r) - 1, 0), len(grid) - 2)
+        return i, (r - grid[i]) / (grid[i + 1] - grid[i])
+
     def at(self, rho: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Continuous-time (A, B, C, D) at ρ [rad]: linear interpolation, ρ clipped."""
         if not self.scheduled:
             return self.A[0], self.B[0], self.C[0], self.D[0]
-        r = self.clip(rho)
-        grid = self._grid  # bisect_left = np.searchsorted(side="left"); same index, same t
-        i = min(max(bisect.bisect_left(grid, r) - 1, 0), len(grid) - 2)
-        t = (r - grid[i]) / (grid[i + 1] - grid[i])
+        i, t = self._weights(rho)
         mats = (self.A, self.B, self.C, self.D)
         return tuple((1 - t) * x[i] + t * x[i + 1] for x in mats)  # type: ignore[return-value]
+
+    def projector(self, rho: float) -> np.ndarray:
+        """Anti-windup projector at ρ [rad]: the entries' slow-mode projectors, interpolated."""
+        if not self.scheduled:
+            return self.P[0]
+        i, t = self._weights(rho)
+        return (1 - t) * self.P[i] + t * self.P[i + 1]
 
     def discrete(self, rho: float, h: float) -> tuple[np.ndarray, ...]:
         """(Ad, Bd, C, D) at ρ [rad] for the ZOH step h [s], cached per (h, clipped ρ)."""

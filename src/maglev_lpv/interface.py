@@ -19,8 +19,13 @@ CONTROLLER_FMUS = {
 }
 """Controller name (scenarios, controller files) → FMU model name."""
 
-CONTROLLER_FILES = ("hinf_pointing", "hinf_slewing", "lpv")
-"""Controllers that have a data file `<name>.json` (the switching baseline uses the two H∞ ones)."""
+CONTROLLER_DATA = {
+    "lpv": ("lpv",),
+    "hinf_pointing": ("hinf_pointing",),
+    "hinf_slewing": ("hinf_slewing",),
+    "switching": ("hinf_slewing", "hinf_pointing"),
+}
+"""Controller name → the controller data files `<name>.json` its FMU carries in resources/."""
 
 PLANT_FMU = "MagLevPlant"
 REFERENCE_FMU = "SlewReference"
