@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import ast
 import importlib
+import shutil
 import site
 import subprocess
 import sys
+import sysconfig
 import venv
 import zipfile
 from pathlib import Path
@@ -29,10 +31,14 @@ STAGES = {
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
-    """A wheel built from the checkout, as pip builds it for `pip install .`."""
-    out = tmp_path_factory.mktemp("wheel")
+    """A wheel built as pip builds it for `pip install .`, from a copy of the checkout's files
+    (a build in the checkout would leave build/ there, whose stale files end up in later
+    wheels)."""
+    out, src = tmp_path_factory.mktemp("wheel"), tmp_path_factory.mktemp("src") / "maglev-lpv"
+    skip = shutil.ignore_patterns(".git", ".venv", "build", "*.egg-info", "__pycache__", "out")
+    shutil.copytree(ROOT, src, ignore=skip)
     subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(ROOT)],
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(src)],
         check=True,
         capture_output=True,
         timeout=300,
@@ -85,13 +91,15 @@ def test_wheel_installs_one_namespace(wheel, tmp_path):
     env = tmp_path / "venv"
     venv.create(env, with_pip=False)
     python = env / "bin" / "python"
+    purelib = "import sysconfig; print(sysconfig.get_paths()['purelib'])"
     own = subprocess.run(
-        [str(python), "-c", "import site; print(site.getsitepackages()[0])"],
-        capture_output=True,
-        text=True,
-        check=True,
+        [str(python), "-c", purelib], capture_output=True, text=True, check=True
     ).stdout.strip()
-    (Path(own) / "dependencies.pth").write_text("\n".join(site.getsitepackages()) + "\n")
+    ours = {
+        sysconfig.get_paths()["purelib"],
+        sysconfig.get_paths()["platlib"],
+        *site.getsitepackages(),
+    }
     subprocess.run(
         [
             sys.executable,
@@ -108,6 +116,8 @@ def test_wheel_installs_one_namespace(wheel, tmp_path):
         capture_output=True,
         timeout=300,
     )
+    # after the install (else pip finds this environment's maglev-lpv and installs nothing)
+    (Path(own) / "dependencies.pth").write_text("\n".join(sorted(ours)) + "\n")
     code = (
         "import maglev_lpv as m, pathlib; print(pathlib.Path(m.__file__).parent.parent,"
         " m.scenarios())"
