@@ -177,6 +177,8 @@ def paper_design_split(
     from maglev_lpv.design.settings import PAPER_DESIGN
     from maglev_lpv.design.weights import paper_weights
 
+    from maglev_lpv.errors import SynthesisError
+
     grid = PAPER_DESIGN.grid_points if grid is None else grid
     nu_deg_s = PAPER_DESIGN.nu_deg_s if nu_deg_s is None else nu_deg_s
     w = paper_weights()
@@ -187,9 +189,11 @@ def paper_design_split(
             t0 = time.perf_counter()
             d = _lpv_once(grid, nu_deg_s)
             t1 = time.perf_counter()
-            cert = certify_design(NOMINAL_PLANT, w, d)
+            try:  # a failed certificate (tiny test grids) is a result too
+                cert_gamma = certify_design(NOMINAL_PLANT, w, d).gamma
+            except SynthesisError as exc:
+                cert_gamma = f"{type(exc).__name__}: {exc}"
             t2 = time.perf_counter()
-        cert_gamma = cert.gamma
         total.add(t2 - t0)
         stage_wall = {
             "plants": d.times.get("build_s", 0.0),
@@ -207,7 +211,7 @@ def paper_design_split(
                 measured += layers.get(layer, 0.0)
             per[f"{stage}/clarabel_internal"].add(layers.get("clarabel_internal", 0.0))
             per[f"{stage}/build_and_other"].add(max(0.0, wall - measured))
-        rho = np.linspace(w.rho_p, w.rho_a, PAPER_DESIGN.dense_factor * grid)
+        rho = np.linspace(w.rho_p, w.rho_a, PAPER_DESIGN.check_points)
         dt, _ = timed(
             lambda r=rho, dd=d: (
                 frozen_norms(NOMINAL_PLANT, w, dd.table, r),

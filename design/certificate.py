@@ -21,13 +21,14 @@ import numpy as np
 
 from ..errors import SynthesisError
 from .genplant import osborne
+from .hinf import hinf_norm
 from .lmi import Basis, VerifiedClarabel
 
 log = logging.getLogger(__name__)
 
-# When Clarabel's last iterate at the minimum does not verify, the certificate is re-solved as a
-# feasibility problem at γ 1 % above that minimum; only then is the certified γ above it.
-BRL_SLACK = 0.01
+# When the minimum does not verify, feasibility problems (strictness maximized) are solved at γ
+# these fractions above it; the first one that verifies is the certified γ.
+BRL_SLACKS = (0.01, 0.03, 0.1, 0.3, 1.0)
 
 SS = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -43,6 +44,7 @@ class Certificate:
     min_eig_P: float
     status: str
     solve_time_s: float
+    max_frozen_hinf: float  # largest frozen H∞ norm of the loops (γ can be no smaller)
 
 
 def certify(
@@ -57,10 +59,28 @@ def certify(
     """Upper bound on the induced L2 gain of the closed loops `loops` (one per grid ρ [rad]).
 
     The closed loops are balanced with one diagonal state scaling for all grid points first
-    (the bound does not depend on it). Raises SynthesisError if the SDP fails or does not verify.
+    (the bound does not depend on it). A solution is accepted only if
+    - every P(ρ) is positive definite,
+    - no BRL matrix has an eigenvalue above tol·(its largest |eigenvalue|): the LMIs hold to a
+      relative residual of 1e-6, the accuracy Clarabel reaches on them, not strictly (with the
+      closed loop's weight poles from −5e-5 to −1000 1/s the strictness left for the slowest
+      mode, about 1e-10 relative, is below what a double-precision SDP resolves);
+    - γ is not below the largest frozen H∞ norm of the loops (a constant ρ is an admissible
+      trajectory, so no true bound is smaller; the residual test alone once accepted γ = 0.72
+      for loops with a frozen norm of 1.14).
+    When the minimum does not pass, feasibility problems (strictness maximized) at γ
+    BRL_SLACKS above max(minimum, largest frozen norm) are tried; the first that passes is the
+    certificate. Raises SynthesisError if the SDP fails or nothing passes.
     """
     say = log.debug
     t0 = time.perf_counter()
+    frozen = max(hinf_norm(cl) for cl in loops)
+    if not np.isfinite(frozen):
+        bad = [float(r) for r, cl in zip(rho, loops, strict=True) if not np.isfinite(hinf_norm(cl))]
+        raise SynthesisError(
+            f"no certificate: the frozen closed loop is unstable at ρ = "
+            f"{', '.join(f'{np.degrees(r):.3g}°' for r in bad)}"
+        )
     t = osborne([cl[:3] for cl in loops])
     loops = [
         (A * t[None, :] / t[:, None], B / t[:, None], C * t[None, :], D) for A, B, C, D in loops
@@ -69,19 +89,29 @@ def certify(
     say(f"  certificate SDP: {len(rho)} grid points × {len(vertices)} rate vertices")
     g, Pv = _solve_brl(loops, rho, basis, vertices, None, bound, margin)
     worst, min_p = _check_brl(loops, rho, basis, vertices, Pv, g)
-    if worst > tol or min_p <= 0:
-        # Clarabel's last iterate at the minimum can be slightly infeasible: certify a γ 1 %
-        # above it with a feasibility problem that maximizes the strictness, and verify that.
-        g, Pv = _solve_brl(loops, rho, basis, vertices, (1.0 + BRL_SLACK) * g, bound, margin)
+
+    def verified() -> bool:
+        return worst <= tol and min_p > 0 and g >= (1.0 - 1e-9) * frozen
+
+    g_start = max(g, frozen)
+    for slack in BRL_SLACKS:
+        if verified():
+            break
+        g, Pv = _solve_brl(loops, rho, basis, vertices, (1.0 + slack) * g_start, bound, margin)
         worst, min_p = _check_brl(loops, rho, basis, vertices, Pv, g)
-    if worst > tol or min_p <= 0:
+        say(f"  certificate: γ {g:.5g}: largest relative eigenvalue {worst:.3g}")
+    if not verified():
         raise SynthesisError(
             f"certificate does not verify (Clarabel {VerifiedClarabel.raw_status}): largest "
-            f"relative LMI eigenvalue {worst:.3g}, smallest eigenvalue of P {min_p:.3g}"
+            f"relative LMI eigenvalue {worst:.3g} (must be ≤ {tol:g}), smallest eigenvalue of P "
+            f"{min_p:.3g} (must be > 0), γ {g:.5g} (must be ≥ the largest frozen H∞ norm "
+            f"{frozen:.5g})"
         )
     dt = time.perf_counter() - t0
     say(f"  certificate: induced L2 gain ≤ {g:.5g} ({VerifiedClarabel.raw_status}, {dt:.2f} s)")
-    return Certificate(g, nu, len(rho), float(worst), float(min_p), VerifiedClarabel.raw_status, dt)
+    return Certificate(
+        g, nu, len(rho), float(worst), float(min_p), VerifiedClarabel.raw_status, dt, float(frozen)
+    )
 
 
 def _brl_matrix(cl: SS, P: cp.Expression, dP: cp.Expression, g: cp.Expression) -> cp.Expression:

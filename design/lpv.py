@@ -26,7 +26,7 @@ from .genplant import GenPlant, Scaling, generalized_plant
 from .hinf import STORAGE_BOUND, closed_loop, design_scaling, hinf_norm
 from .lmi import Basis, LmiSolution, solve_lmis
 from .plant import MagLevPlant, require
-from .settings import PAPER_DESIGN, DesignSettings, Structure
+from .settings import PAPER_DESIGN, REPRESENTATIONS, DesignSettings, Representation, Structure
 from .weights import ScheduledWeights
 
 log = logging.getLogger(__name__)
@@ -34,11 +34,16 @@ log = logging.getLogger(__name__)
 SS = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 # Both storage functions vary with ρ; the controller is rebuilt at ρ̇ = 0 (it needs no ρ̇) and
-# the closed loop that runs is proven by the certificate, which run_lpv requires before writing.
-# Measured at ν = 0.1°/s, 20 points (γ_opt / certificate / min PM / 0.1° pointing band reached):
-#   both 1.81 / 1.47 / 34.9° / yes;  X_const 3.58 / 2.4–2.6 / 39.9° / no (final error 0.16°);
-#   Y_const 5.05 / 15–20 (fails the 1.05 γ check). At ν = 1°/s 'both' fails its checks
-#   (a frozen loop between grid points is unstable): use 'X_const' there.
+# the closed loop that runs is proven by the certificate, which certified_lpv requires.
+# Measured at ν = 0.1°/s, 20 points, the paper's basis {1, r², r⁴}, back-off 1.05 (γ_opt,
+# certificate on grid + midpoints, max frozen norm and min PM / |GM| on 400 ρ):
+#   grid table     1.809, 1.749, 1.457, 36.35° / 12.89 dB
+#   361 formula    1.809, 1.773, 1.761, 34.94° / 11.68 dB (PM dip between grid points at 176°)
+#   basis {1, r, r², r³, r⁴}, grid: 1.179, 1.378 (> 1.05 γ = 1.300: refused), 1.234,
+#     41.29° / 13.81 dB, but in the time domain worse (τ_d opposing, 1.6×: overshoot 20 % vs 12 %)
+#   the same, 361 formula: a frozen loop is unstable near ρ = 0.46° (pole +9.8 1/s)
+# X_const: γ 3.58, PM 39.97°, misses the 0.1° pointing band. At ν = 1°/s 'both' fails its
+# checks: use 'X_const' there.
 
 
 @dataclass
@@ -78,19 +83,28 @@ def synthesize_lpv(
     basis: Basis | None = None,
     backoff: float = PAPER_DESIGN.backoff,
     table_points: int = PAPER_DESIGN.table_points,
+    representation: Representation = PAPER_DESIGN.representation,
 ) -> LpvDesign:
     """LPV controller K(ρ) for the scheduled weights; ν [rad/s] bounds |ρ̇|.
 
     structure "both" lets X and Y vary and builds the controller at ρ̇ = 0 (the certificate then
     proves what the table achieves); "Y_const"/"X_const" give a controller that is ρ̇-free
-    within the synthesis LMIs themselves.
+    within the synthesis LMIs themselves. basis: default powers PAPER_DESIGN.basis_powers of
+    r = ρ/ρ_a. representation "grid": the table holds the controller at the synthesis grid
+    points; "dense": the reconstruction formula at table_points evenly spaced ρ.
     """
     say = log.info
     require(isinstance(grid_points, int) and grid_points >= 2, "grid_points", grid_points, ">= 2")
     require(np.isfinite(nu) and nu >= 0, "nu", nu, "a finite rate bound >= 0 rad/s")
     require(1.0 <= backoff <= 2.0, "backoff", backoff, "1 <= backoff <= 2")
     require(table_points >= 2, "table_points", table_points, ">= 2")
-    basis = basis or Basis(rho_scale=weights.rho_a)
+    require(
+        representation in REPRESENTATIONS,
+        "representation",
+        representation,
+        " or ".join(REPRESENTATIONS),
+    )
+    basis = basis or Basis(PAPER_DESIGN.basis_powers, rho_scale=weights.rho_a)
     times: dict[str, float] = {}
     t0 = time.perf_counter()
     rho = weights.grid(grid_points)
@@ -117,9 +131,20 @@ def synthesize_lpv(
     times["synthesis_s"] = time.perf_counter() - t2
 
     t3 = time.perf_counter()
-    table = build_table(plant, weights, sol, sc, table_grid(rho[0], rho[-1], table_points), gamma)
+    table_rho = rho if representation == "grid" else table_grid(rho[0], rho[-1], table_points)
+    table = build_table(plant, weights, sol, sc, table_rho, gamma)
+    table.extra.update(
+        representation=representation,
+        gamma_opt=opt.gamma,
+        basis=basis.describe(),
+        rate_bound_rad_s=nu,
+        structure=structure,
+    )
     times["table_s"] = time.perf_counter() - t3
-    say(f"LPV: controller table with {table_points} entries ({times['table_s']:.2f} s)")
+    say(
+        f"LPV: {representation} controller table with {table_rho.size} entries "
+        f"({times['table_s']:.2f} s)"
+    )
     return LpvDesign(
         rho, nu, structure, basis, opt.gamma, gamma, backoff, frozen, table, sol, sc, times
     )
@@ -168,20 +193,29 @@ def frozen_norms(
     return np.array(norms), np.array(poles)
 
 
+def certificate_grid(rho: np.ndarray) -> np.ndarray:
+    """The synthesis grid and its interval midpoints [rad]: where the shipped table is certified
+    (between grid points a grid table is a blend that the synthesis LMIs never saw)."""
+    return np.sort(np.r_[rho, 0.5 * (rho[1:] + rho[:-1])])
+
+
 def certify_design(
     plant: MagLevPlant,
     weights: ScheduledWeights,
     design: LpvDesign,
     nu: float | None = None,
+    rho: np.ndarray | None = None,
 ) -> Certificate:
-    """Rate-bounded BRL certificate of the closed loop with the table, on the synthesis grid."""
+    """Rate-bounded BRL certificate of the closed loop with the shipped table (interpolated as
+    it is shipped), on `rho` (default certificate_grid of the synthesis grid)."""
     nu = design.nu if nu is None else nu
+    rho = certificate_grid(design.rho_grid) if rho is None else rho
     sc = design.scaling
     loops = []
-    for r in design.rho_grid:
+    for r in rho:
         g: GenPlant = generalized_plant(plant, weights.at(r)).scaled(sc)
         loops.append(closed_loop(g, sc.scale_controller(*design.table.at(r))))
-    return certify(loops, design.rho_grid, design.basis, nu)
+    return certify(loops, rho, design.basis, nu)
 
 
 def lpv_margins(plant: MagLevPlant, table: ControllerTable, rho: np.ndarray) -> dict:
@@ -239,9 +273,10 @@ def certified_lpv(
 ) -> CertifiedLpv:
     """LPV synthesis, certificate and dense checks; raises SynthesisError unless all pass.
 
-    A controller table is returned only if the rate-bounded certificate and every frozen H∞ norm
-    on a grid `settings.dense_factor`× denser than the synthesis grid stay within
-    settings.check_tolerance·γ and every frozen closed loop is stable.
+    A controller table is returned only if the rate-bounded certificate (on the synthesis grid
+    and its midpoints, of the table as shipped) and every frozen H∞ norm on
+    settings.check_points evenly spaced ρ stay within settings.check_tolerance·γ and every frozen
+    closed loop is stable.
     """
     d = synthesize_lpv(
         plant,
@@ -249,21 +284,27 @@ def certified_lpv(
         settings.grid_points,
         settings.nu,
         settings.structure,
+        basis=Basis(settings.basis_powers, rho_scale=weights.rho_a),
         backoff=settings.backoff,
         table_points=settings.table_points,
+        representation=settings.representation,
     )
     t1 = time.perf_counter()
-    cert = certify_design(plant, weights, d)
+    cert_rho = certificate_grid(d.rho_grid)
+    cert = certify_design(plant, weights, d, rho=cert_rho)
     d.times["certificate_s"] = time.perf_counter() - t1
     log.info(
-        "LPV: certificate: induced L2 gain ≤ %.5g (%s, %.1f s)",
+        "LPV: certificate on %d ρ: induced L2 gain ≤ %.5g (largest frozen norm there %.5g; %s, "
+        "%.1f s)",
+        cert_rho.size,
         cert.gamma,
+        cert.max_frozen_hinf,
         cert.status,
         d.times["certificate_s"],
     )
 
     t2 = time.perf_counter()
-    dense = np.linspace(weights.rho_p, weights.rho_a, settings.dense_factor * settings.grid_points)
+    dense = np.linspace(weights.rho_p, weights.rho_a, settings.check_points)
     checks = dense_checks(plant, weights, d.table, dense)
     d.times["dense_checks_s"] = time.perf_counter() - t2
     norms, poles = checks.frozen_hinf, checks.max_pole_real
@@ -282,6 +323,6 @@ def certified_lpv(
             f"LPV controller table fails its checks: certificate {cert.gamma:.4g}, largest "
             f"frozen H∞ norm {norms.max():.4g} (both must be ≤ {settings.check_tolerance:g}·γ "
             f"= {limit:.4g}), largest frozen pole real part {poles.max():.3g} (must be < 0); "
-            "try structure 'X_const', a denser grid or a smaller rate bound"
+            "try another representation or basis, a denser grid or a smaller rate bound"
         )
     return CertifiedLpv(d, cert, checks)

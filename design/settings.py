@@ -9,6 +9,9 @@ from typing import Literal
 
 Structure = Literal["Y_const", "X_const", "both"]
 STRUCTURES: tuple[Structure, ...] = ("both", "X_const", "Y_const")
+Representation = Literal["grid", "dense"]
+REPRESENTATIONS: tuple[Representation, ...] = ("grid", "dense")
+PAPER_BASIS = (0, 2, 4)  # the paper's storage functions p0 + p1 ρ² + p2 ρ⁴
 
 
 @dataclass(frozen=True)
@@ -17,19 +20,27 @@ class DesignSettings:
 
     nu: rate bound |ρ̇| ≤ ν of the LPV synthesis and certificate [rad/s] (paper: 0.1 °/s);
     grid_points: LPV synthesis grid over [ρ_p, ρ_a] (paper: 20); structure: which LPV storage
-    functions vary with ρ (see design.lmi); backoff: LPV γ = backoff·γ_opt before the controller
-    is built; lti_backoff: the same for the LTI H∞ controllers; table_points: entries of the
-    shipped LPV controller table; dense_factor: the checks run on a grid dense_factor× denser than
-    the synthesis grid; check_tolerance: certificate and frozen norms must stay ≤ this·γ.
+    functions vary with ρ (see design.lmi); basis_powers: the storage functions' basis, powers of
+    r = ρ/ρ_a; backoff: LPV γ = backoff·γ_opt before the controller is built; lti_backoff: the
+    same for the LTI H∞ controllers; representation: the shipped LPV controller table, "grid" (the
+    controller at the synthesis grid points, linear in ρ between them, as a grid-based LPVTools
+    controller) or "dense" (the reconstruction formula at table_points ρ); check_points: the
+    frozen checks (H∞ norms, poles, margins) run on this many evenly spaced ρ; check_tolerance:
+    certificate and frozen norms must stay ≤ check_tolerance·γ.
     """
 
     nu: float = math.radians(0.1)
     grid_points: int = 20
     structure: Structure = "both"
+    basis_powers: tuple[int, ...] = PAPER_BASIS
     backoff: float = 1.05
     lti_backoff: float = 1.02
+    # "grid": measured better in the time domain in both disturbance directions (τ_d opposing,
+    # 1.6×: overshoot 12.0 % and inside 1° at 509 s, where the 361-entry formula table never
+    # reaches 180°) and on its frozen checks (max frozen norm 1.46 vs 1.76, min PM 36.4° vs 34.9°)
+    representation: Representation = "grid"
     table_points: int = 361
-    dense_factor: int = 10
+    check_points: int = 400
     check_tolerance: float = 1.05
 
     @property

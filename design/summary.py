@@ -125,11 +125,13 @@ def lpv_entry(c: CertifiedLpv) -> dict:
         "gamma_lower_bound_frozen": d.gamma_lower_bound,
         "frozen_gamma_grid": d.frozen_gamma.tolist(),
         "table_points": int(d.table.rho.size),
+        "representation": d.table.extra.get("representation"),
         "certificate": {
             "induced_l2_bound": cert.gamma,
             "grid_points": cert.grid_points,
             "rate_bound_rad_s": cert.nu,
             "max_relative_lmi_eig": cert.max_eig_lmi,
+            "max_frozen_hinf_on_grid": cert.max_frozen_hinf,
             "clarabel_status": cert.status,
         },
         "dense_grid": {

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from maglev_lpv.cosim.inprocess import control_law, simulate_inprocess
-from maglev_lpv.cosim.master import CoSimulation, FmuError, parameter_starts
+from maglev_lpv.cosim.master import CoSimulation, parameter_starts
 from maglev_lpv.cosim.metrics import METRIC_KEYS
 from maglev_lpv.cosim.scenario import SCENARIO_DIR, load_scenario, parse_scenario
 from maglev_lpv.cosim.trajectory import COLUMNS
@@ -16,6 +16,7 @@ from maglev_lpv.design.artifacts import read_controller
 
 import maglev_lpv
 from maglev_lpv.cli import main
+from maglev_lpv.errors import FmuError
 
 
 @pytest.fixture(scope="session")

@@ -13,9 +13,10 @@ from maglev_lpv.cosim.metrics import compute_metrics
 from maglev_lpv.cosim.run import Run
 from maglev_lpv.cosim.scenario import SCENARIO_DIR, load_scenario
 
-from maglev_lpv.paper.figures import plot_figures
-from maglev_lpv.paper.job import run_paper
-from maglev_lpv.paper.numbers import HIGH, NOMINAL, PAPER_NUMBERS
+from maglev_lpv.paper.figures import SIGNALS, anti_windup_figure, fig6
+from maglev_lpv.paper.findings import CLUES, direction_rows, fitting_direction, overlap
+from maglev_lpv.paper.job import ANTI_WINDUP, AW_SUFFIX, run_paper
+from maglev_lpv.paper.numbers import DIRECTIONS, HIGH, OPPOSING, PAPER_NUMBERS, PRINTED, RAMPS
 from maglev_lpv.paper.report import write_report
 
 TABLES = {
@@ -46,24 +47,42 @@ class FakeDesign:
         return SUMMARY
 
 
-def short_runs(stop: float = 60.0) -> dict[tuple[str, str], Run]:
-    """In-process runs of the two paper scenarios, cut to `stop` seconds."""
+def short_runs(stop: float = 30.0) -> dict[tuple[str, str], Run]:
+    """In-process runs of the four Fig. 6 ramps cut to `stop` seconds, and the 1.6× opposing
+    one again with anti-windup."""
     runs = {}
-    for name in (NOMINAL, HIGH):
-        scenario = dataclasses.replace(load_scenario(SCENARIO_DIR / f"{name}.toml"), stop_time=stop)
+    aw = RAMPS[HIGH, OPPOSING]
+    for name in [*RAMPS.values(), aw + AW_SUFFIX]:
+        scenario = load_scenario(SCENARIO_DIR / f"{name.removesuffix(AW_SUFFIX)}.toml")
+        scenario = dataclasses.replace(
+            scenario, stop_time=stop, name=name, anti_windup=name.endswith(AW_SUFFIX)
+        )
         for c in scenario.controllers:
-            tr = simulate_inprocess(scenario, control_law(c, TABLES, 0.1, SWITCHING))
+            params = {**SWITCHING, **scenario.controller_fmu_parameters(c)}
+            tr = simulate_inprocess(scenario, control_law(c, TABLES, 0.1, params))
             m = compute_metrics(tr, 0.0, math.pi, scenario.plant_model().tau_max)
             runs[name, c] = Run(scenario, c, tr, m, 0.0)
     return runs
 
 
-def test_report_has_the_paper_numbers_beside_ours(tmp_path):
-    runs = short_runs()
-    figures = plot_figures(runs, tmp_path)
-    assert [p.name for p in figures] == ["fig_theta.png", "fig_torque.png", "fig_rho.png"]
-    assert all(p.stat().st_size > 10_000 for p in figures)
-    text = write_report(tmp_path, runs, {"design": 1.0}, SUMMARY).read_text()
+@pytest.fixture(scope="module")
+def runs():
+    return short_runs()
+
+
+def test_figures_in_the_papers_layout(runs, tmp_path):
+    paths = [fig6(runs, tmp_path, d, s) for d in DIRECTIONS for s in SIGNALS]
+    paths.append(anti_windup_figure(runs, tmp_path, [RAMPS[HIGH, OPPOSING]], AW_SUFFIX))
+    assert sorted(p.name for p in paths) == sorted(
+        [f"fig_{s}_{d}.png" for d in DIRECTIONS for s in SIGNALS] + ["fig_anti_windup.png"]
+    )
+    assert all(p.stat().st_size > 10_000 for p in paths)
+
+
+def test_report_has_the_paper_numbers_beside_ours(runs, tmp_path):
+    text = write_report(
+        tmp_path, runs, {"design": 1.0}, SUMMARY, anti_windup=(RAMPS[HIGH, OPPOSING], AW_SUFFIX)
+    ).read_text()
     assert "| LPV: smallest phase margin over ρ | 44.03° | 45.50° |" in text, text
     assert "| 13.15 dB | 14.25 dB |" in text
     assert "| pointing H∞: smallest phase margin | not stated | 50.00° |" in text
@@ -72,14 +91,32 @@ def test_report_has_the_paper_numbers_beside_ours(tmp_path):
     assert "| γ pointing H∞ | not stated | 0.9800 (γ_opt 0.96) |" in text
     for p in PAPER_NUMBERS:
         assert p.paper in text
-    assert "| nominal | LPV | first reaches θ_final | 225 s | never |" in text
-    assert "![θ](fig_theta.png)" in text and text.count("| paper_ramp_1p6 |") == 4
+    for clue in CLUES:
+        assert f"| {clue.paper} | {clue.criterion} |" in text
+    assert "| nominal | LPV | first reaches θ_final | 225 s | never | never |" in text
+    for d in DIRECTIONS:
+        assert f"![θ, {DIRECTIONS[d]}](fig_theta_{d}.png)" in text
+    assert "## What reproduces the paper and what does not" in text
+    assert text.count(f"| {RAMPS[HIGH, OPPOSING]}{AW_SUFFIX} |") == 2 * 4  # AW table + every run
+    assert (
+        "| the LPV table has PM ≥ 40° and a gain margin ≥ 6 dB over ρ (paper: 44.03°, 13.15 dB)"
+        " | yes | min PM 45.50°, min gain margin 14.25 dB on 0 ρ |" in text
+    )
 
 
-def test_report_tolerates_missing_design_results(tmp_path):
-    runs = short_runs(10.0)
+def test_report_tolerates_missing_design_results(runs, tmp_path):
     text = write_report(tmp_path, runs, {}, {}).read_text()
     assert "| γ LPV | not stated | — |" in text and "| 44.03° | — |" in text
+
+
+def test_direction_verdict_follows_the_clues(runs):
+    rows = direction_rows(runs)
+    assert [c for c, _ in rows] == list(CLUES) and all(set(by) == set(DIRECTIONS) for _, by in rows)
+    score = {d: sum(1 for _, by in rows if by[d][1]) for d in DIRECTIONS}
+    best = fitting_direction(rows)
+    assert best is None if score[PRINTED] == score[OPPOSING] else score[best] == max(score.values())
+    assert overlap((0.0, 10.0), (5.0, 15.0)) == pytest.approx(1 / 3)
+    assert overlap((0.0, 1.0), (2.0, 3.0)) == 0.0
 
 
 @pytest.mark.slow
@@ -90,8 +127,12 @@ def test_run_paper_whole_chain(tmp_path, caplog):
     assert "== FMUs: done in" in caplog.text and "[paper_ramp_1p6] switching:" in caplog.text
     entries = json.loads((tmp_path / "runs" / "metrics.json").read_text())
     shipped = sorted(SCENARIO_DIR.glob("*.toml"))
-    assert len(entries) == sum(len(load_scenario(p).controllers) for p in shipped)
+    aw = sum(len(load_scenario(SCENARIO_DIR / f"{n}.toml").controllers) for n in ANTI_WINDUP)
+    assert len(entries) == sum(len(load_scenario(p).controllers) for p in shipped) + aw
     assert all((tmp_path / "runs" / e["csv"]).is_file() for e in entries)
+    assert {e["anti_windup"] for e in entries} == {True, False}
+    assert {e["disturbance_sign"] for e in entries} == {1.0, -1.0}
     text = report.read_text()
     assert "| nominal | LPV | first reaches θ_final | 225 s |" in text
-    assert (tmp_path / "fig_theta.png").is_file()
+    assert (tmp_path / "fig_theta_opposing.png").is_file()
+    assert (tmp_path / "fig_anti_windup.png").is_file()

@@ -15,9 +15,11 @@ from maglev_lpv.design.hinf import (
     synthesize_lti,
     verify_controller,
 )
-from maglev_lpv.design.lmi import SynthesisError, check_lmis, solve_lmis
+from maglev_lpv.design.lmi import check_lmis, solve_lmis
 from maglev_lpv.design.plant import NOMINAL_PLANT
 from maglev_lpv.design.weights import paper_weights, pointing_point, slewing_point
+
+from maglev_lpv.errors import SynthesisError
 
 POINTS = {"pointing": pointing_point(), "slewing": slewing_point()}
 GRID = paper_weights().grid(20)

@@ -5,7 +5,7 @@ import re
 from dataclasses import replace
 
 import pytest
-from maglev_lpv.design.plant import MagLevPlant, ParameterError
+from maglev_lpv.design.plant import MagLevPlant
 from maglev_lpv.design.weights import (
     DEG,
     ScheduledWeights,
@@ -13,6 +13,8 @@ from maglev_lpv.design.weights import (
     pointing_point,
     slewing_point,
 )
+
+from maglev_lpv.errors import ParameterError
 
 NAN = float("nan")
 

@@ -8,9 +8,10 @@ import json
 import numpy as np
 import pytest
 from maglev_lpv.design.artifacts import read_controller
+from maglev_lpv.design.certificate import certify
 from maglev_lpv.design.genplant import generalized_plant
-from maglev_lpv.design.hinf import STORAGE_BOUND
-from maglev_lpv.design.lmi import SynthesisError, solve_lmis
+from maglev_lpv.design.hinf import STORAGE_BOUND, closed_loop, design_scaling, synthesize_lti
+from maglev_lpv.design.lmi import CONSTANT_BASIS, solve_lmis
 from maglev_lpv.design.lpv import (
     certified_lpv,
     certify_design,
@@ -19,10 +20,12 @@ from maglev_lpv.design.lpv import (
     synthesize_lpv,
 )
 from maglev_lpv.design.pipeline import lpv_figures
-from maglev_lpv.design.plant import NOMINAL_PLANT, ParameterError
+from maglev_lpv.design.plant import NOMINAL_PLANT
 from maglev_lpv.design.settings import PAPER_DESIGN
 from maglev_lpv.design.summary import lpv_entry
 from maglev_lpv.design.weights import DEG, paper_weights
+
+from maglev_lpv.errors import ParameterError, SynthesisError
 
 pytestmark = pytest.mark.slow
 
@@ -37,7 +40,7 @@ def design():
 
 @pytest.fixture(scope="module")
 def dense():
-    return np.linspace(WEIGHTS.rho_p, WEIGHTS.rho_a, PAPER_DESIGN.dense_factor * GRID)
+    return np.linspace(WEIGHTS.rho_p, WEIGHTS.rho_a, PAPER_DESIGN.check_points)
 
 
 @pytest.fixture(scope="module")
@@ -68,8 +71,61 @@ def test_lpv_gamma_not_below_frozen_lower_bound(design):
 
 def test_certificate_bounds_closed_loop(design):
     cert = certify_design(NOMINAL_PLANT, WEIGHTS, design)
-    assert cert.max_eig_lmi <= 1e-6 and cert.min_eig_P > 0
-    assert cert.gamma <= 1.05 * design.gamma
+    assert cert.max_eig_lmi <= 1e-8 and cert.min_eig_P > 0
+    assert cert.grid_points == 2 * GRID - 1  # the synthesis grid and its midpoints
+    # a true induced-L2 bound is no smaller than any frozen loop's H∞ norm
+    assert cert.max_frozen_hinf <= cert.gamma <= 1.05 * design.gamma
+
+
+def test_shipped_table_is_the_controller_at_the_synthesis_grid(design):
+    assert design.table.extra["representation"] == PAPER_DESIGN.representation == "grid"
+    np.testing.assert_array_equal(design.table.rho, design.rho_grid)
+    assert design.table.extra["gamma_opt"] == design.gamma_opt
+
+
+def test_dense_representation_is_the_formula_at_table_points():
+    d = synthesize_lpv(
+        NOMINAL_PLANT, WEIGHTS, 5, 0.1 * DEG, representation="dense", table_points=41
+    )
+    assert d.table.rho.size == 41 and d.table.extra["representation"] == "dense"
+    with pytest.raises(ParameterError, match="representation"):
+        synthesize_lpv(NOMINAL_PLANT, WEIGHTS, 5, 0.1 * DEG, representation="spline")
+
+
+def pointing_loop():
+    """The pointing H∞ design's weighted closed loop in the scaled coordinates, and its norm."""
+    sc = design_scaling(NOMINAL_PLANT, [WEIGHTS.pointing])  # as certify_design scales
+    lti = synthesize_lti(NOMINAL_PLANT, WEIGHTS.pointing, scaling=sc)
+    g = generalized_plant(NOMINAL_PLANT, WEIGHTS.pointing).scaled(sc)
+    return closed_loop(g, sc.scale_controller(*lti.K)), lti.closed_loop_hinf
+
+
+def test_certificate_of_one_lti_loop_bounds_its_hinf_norm():
+    loop, norm = pointing_loop()
+    cert = certify([loop], np.array([0.0]), CONSTANT_BASIS, 0.0)
+    assert cert.max_frozen_hinf == pytest.approx(norm, rel=1e-6)
+    assert cert.gamma >= norm and cert.max_eig_lmi <= 1e-6 and cert.min_eig_P > 0
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the bounded real lemma is exact for one LTI loop, but Clarabel solves this SDP "
+    "badly (NumericalError; closed-loop poles from -5e-5 to -1000 1/s): measured 20.1 for a loop "
+    "of H∞ norm 0.978 (slewing: 2.8 for 1.11), so the LPV certificate may be as loose.",
+)
+def test_certificate_of_one_lti_loop_is_tight():
+    loop, norm = pointing_loop()
+    cert = certify([loop], np.array([0.0]), CONSTANT_BASIS, 0.0)
+    assert cert.gamma <= 1.03 * norm
+
+
+def test_certificate_refuses_an_unstable_loop():
+    sc = design_scaling(NOMINAL_PLANT, [WEIGHTS.pointing])
+    A, B, C, D = sc.scale_controller(*synthesize_lti(NOMINAL_PLANT, WEIGHTS.pointing).K)
+    g = generalized_plant(NOMINAL_PLANT, WEIGHTS.pointing).scaled(sc)
+    loop = closed_loop(g, (A, B, -C, -D))
+    with pytest.raises(SynthesisError, match="unstable at ρ = 0°"):
+        certify([loop], np.array([0.0]), CONSTANT_BASIS, 0.0)
 
 
 def test_frozen_norms_on_dense_grid(design, dense_norms):
@@ -100,8 +156,11 @@ def test_gain_margin_on_dense_grid(design, dense):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="issue 3 target PM >= 40°: measured min PM 34.9° (both storages varying; 39.9° with "
-    "X constant) where the paper's LPVTools design reports 44.03°; not loosened",
+    reason="target PM >= 40° not reached with the paper's weights and storage basis: min PM "
+    "36.35° (grid table; 34.94° with the 361-entry formula table, 39.97° with X constant at "
+    "γ 3.76). The basis {1, r, r², r³, r⁴} reaches 41.29° but its certificate (1.378) exceeds "
+    "1.05 γ and it loses in the time domain (1.6×, τ_d opposing: overshoot 20 % vs 12 %); "
+    "the paper's LPVTools design reports 44.03°. Not loosened.",
 )
 def test_phase_margin_on_dense_grid(design, dense):
     m = lpv_margins(NOMINAL_PLANT, design.table, dense)

@@ -1,7 +1,9 @@
-"""The report's figures in the layout of the paper's Fig. 6 (nominal top, 1.6× bottom)."""
+"""The report's figures: the paper's Fig. 6 layout (nominal top, 1.6× bottom) per disturbance
+direction, and the anti-windup comparison."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import matplotlib
@@ -11,49 +13,118 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..cosim.run import Run  # noqa: E402
-from .numbers import HIGH, NOMINAL  # noqa: E402
+from .numbers import (  # noqa: E402
+    DIRECTIONS,
+    FIG6_THETA_AXIS_DEG,
+    FIG6_TIME_AXIS_S,
+    HIGH,
+    NAMES,
+    NOMINAL,
+    RAMPS,
+)
 
-FIGURE_CONTROLLERS = {  # paper Fig. 6: label and colour per controller
-    "hinf_pointing": ("pointing H∞", "#E8A317"),
-    "lpv": ("LPV", "#4169E1"),
-    "switching": ("switching", "#D11ACF"),
+FIGURE_CONTROLLERS = {  # paper Fig. 6: colour per controller (the slewing H∞ one dashed)
+    "hinf_pointing": ("#E8A317", "-"),
+    "lpv": ("#4169E1", "-"),
+    "switching": ("#D11ACF", "-"),
+    "hinf_slewing": ("#7f7f7f", "--"),
 }
+AW_CONTROLLERS = ("lpv", "hinf_pointing")
+SIGNALS = {
+    "theta": ("θ [deg]", np.degrees),
+    "tau_applied": ("τ applied [µN·m]", lambda x: 1e6 * x),
+    "rho": ("ρ = |θ − θ_final| [deg]", np.degrees),
+}
+DPI = 150
 
 
-def plot_figures(runs: dict[tuple[str, str], Run], out: Path) -> list[Path]:
-    """PNG figures in the paper's Fig. 6 layout (nominal top, 1.6× bottom): θ, τ_applied, ρ."""
-    signals = (
-        ("theta", "θ [deg]", np.degrees, "fig_theta.png"),
-        ("tau_applied", "τ applied [µN·m]", lambda x: 1e6 * x, "fig_torque.png"),
-        ("rho", "ρ = |θ − θ_final| [deg]", np.degrees, "fig_rho.png"),
-    )
-    paths = []
-    for signal, ylabel, scale, filename in signals:
-        fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
-        for ax, scenario, title in zip(
-            axes, (NOMINAL, HIGH), ("Nominal disturbance", "High disturbance (1.6×)"), strict=True
-        ):
-            first = next((r for (s, _), r in runs.items() if s == scenario), None)
-            if first is not None and signal == "theta":
-                tr = first.trajectory
-                ax.plot(tr.time, np.degrees(tr.theta_ref), color="black", lw=1.0, label="reference")
-            if first is not None and signal == "tau_applied":
-                tau_max = 1e6 * first.scenario.plant_model().tau_max
-                for y in (tau_max, -tau_max):
-                    ax.axhline(y, color="red", lw=0.8, ls=":")
-            for controller, (label, color) in FIGURE_CONTROLLERS.items():
-                run = runs.get((scenario, controller))
+def _panel(
+    ax: plt.Axes, runs: dict[tuple[str, str], Run], scenario: str, signal: str, title: str
+) -> None:
+    ylabel, scale = SIGNALS[signal]
+    first = next((r for (s, _), r in runs.items() if s == scenario), None)
+    if first is not None and signal == "theta":
+        tr = first.trajectory
+        ax.plot(tr.time, np.degrees(tr.theta_ref), color="black", lw=1.0, label="reference")
+    if first is not None and signal == "tau_applied":
+        tau_max = 1e6 * first.scenario.plant_model().tau_max
+        for y in (tau_max, -tau_max):
+            ax.axhline(y, color="red", lw=0.8, ls=":")
+    for controller, (color, style) in FIGURE_CONTROLLERS.items():
+        run = runs.get((scenario, controller))
+        if run is not None:
+            tr = run.trajectory
+            ax.plot(
+                tr.time,
+                scale(getattr(tr, signal)),
+                color=color,
+                ls=style,
+                lw=1.1,
+                label=NAMES[controller],
+            )
+    if signal == "theta":
+        ax.set_ylim(*FIG6_THETA_AXIS_DEG)
+    ax.set_xlim(*FIG6_TIME_AXIS_S)
+    ax.set_title(title)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, ls=":", color="#999999")
+    ax.legend(loc="lower right", fontsize=8)
+
+
+def fig6(runs: dict[tuple[str, str], Run], out: Path, direction: str, signal: str) -> Path:
+    """One signal of the Fig. 6 ramps in `direction` (θ on the paper's axes: 0–500 s,
+    −35…270°), nominal disturbance on top, 1.6× below; out/fig_<signal>_<direction>.png."""
+    fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    for ax, case, label in zip(
+        axes, (NOMINAL, HIGH), ("Nominal disturbance", "High disturbance (1.6×)"), strict=True
+    ):
+        _panel(ax, runs, RAMPS[case, direction], signal, f"{label}, {DIRECTIONS[direction]}")
+    axes[-1].set_xlabel("time [s]")
+    fig.tight_layout()
+    path = out / f"fig_{signal}_{direction}.png"
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def anti_windup_figure(
+    runs: dict[tuple[str, str], Run], out: Path, scenarios: list[str], suffix: str
+) -> Path:
+    """θ of each scenario without (solid) and with anti-windup (dotted) for the LPV and the
+    pointing H∞ controller, one panel per scenario (θ axis clipped to −0.6…2× the slew);
+    out/fig_anti_windup.png."""
+    fig, axes = plt.subplots(len(scenarios), 1, figsize=(8, 3.2 * len(scenarios)), sharex=False)
+    for ax, scenario in zip(np.atleast_1d(axes), scenarios, strict=True):
+        first = next((r for (s, _), r in runs.items() if s == scenario), None)
+        if first is not None:
+            tr = first.trajectory
+            ax.plot(tr.time, np.degrees(tr.theta_ref), color="black", lw=1.0, label="reference")
+        if first is not None:  # the runs that wind up leave any useful axis: clip them
+            final = math.degrees(first.scenario.reference.final)
+            ax.set_ylim(-0.6 * final, 2.0 * final)
+        for controller in AW_CONTROLLERS:
+            color = FIGURE_CONTROLLERS[controller][0]
+            for name, style, tag in (
+                (scenario, "-", ""),
+                (scenario + suffix, ":", ", anti-windup"),
+            ):
+                run = runs.get((name, controller))
                 if run is not None:
-                    tr = run.trajectory
-                    ax.plot(tr.time, scale(getattr(tr, signal)), color=color, lw=1.0, label=label)
-            ax.set_title(title)
-            ax.set_ylabel(ylabel)
-            ax.grid(True, ls=":")
-            ax.legend(loc="best", fontsize=8)
-        axes[-1].set_xlabel("time [s]")
-        fig.tight_layout()
-        path = out / filename
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        paths.append(path)
-    return paths
+                    ax.plot(
+                        run.trajectory.time,
+                        np.degrees(run.trajectory.theta),
+                        color=color,
+                        ls=style,
+                        lw=1.1,
+                        label=NAMES[controller] + tag,
+                    )
+        ax.set_title(scenario)
+        ax.set_ylabel("θ [deg]")
+        ax.grid(True, ls=":", color="#999999")
+        ax.legend(loc="best", fontsize=7, ncol=2)
+    np.atleast_1d(axes)[-1].set_xlabel("time [s]")
+    fig.tight_layout()
+    path = out / "fig_anti_windup.png"
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path

@@ -15,14 +15,25 @@ from ..cosim.master import CoSimulation
 from ..cosim.run import Run, run_scenario, write_runs
 from ..cosim.scenario import load_scenario, shipped_scenarios
 from ..design.settings import PAPER_DESIGN
-from .figures import plot_figures
-from .numbers import HIGH, NOMINAL
+from .figures import SIGNALS, anti_windup_figure, fig6
+from .numbers import DIRECTIONS, HIGH, NOMINAL, OPPOSING, RAMPS
 from .report import write_report
 
 log = logging.getLogger(__name__)
 
 FINE_STEP_S = 0.02  # communication step of the step-sensitivity runs [s]
 FINE_STEP_CONTROLLERS = ("lpv", "hinf_pointing")
+ANTI_WINDUP = (
+    *RAMPS.values(),
+    "step_slew",
+    "step_slew_opposing",
+    "small_slew_10deg",
+    "small_slew_10deg_opposing",
+)
+"""Scenarios run again with every controller's anti-windup on (name + AW_SUFFIX)."""
+AW_SUFFIX = "_aw"
+AW_STEP = "step_slew_opposing"  # the 180° step whose settling the report checks
+AW_FIGURE = ("step_slew_opposing", "small_slew_10deg_opposing", RAMPS[HIGH, OPPOSING])
 
 
 @contextmanager
@@ -53,9 +64,10 @@ def run_paper(out: Path, make_design: Callable[[], Any] = design) -> Path:
     with stage("FMUs", "FMUs", stages):
         build_fmus(out / "controllers", out / "fmus")
     runs: dict[tuple[str, str], Run] = {}
-    first = (NOMINAL, HIGH)
+    first = [RAMPS[c, d] for d in DIRECTIONS for c in (NOMINAL, HIGH)]
     paths = sorted(
-        shipped_scenarios(), key=lambda p: (first.index(p.stem) if p.stem in first else 2, p.stem)
+        shipped_scenarios(),
+        key=lambda p: (first.index(p.stem) if p.stem in first else len(first), p.stem),
     )
     scenarios = {p.stem: load_scenario(p) for p in paths}
     fine_runs: list[Run] = []
@@ -64,13 +76,23 @@ def run_paper(out: Path, make_design: Callable[[], Any] = design) -> Path:
             for scenario in scenarios.values():
                 for run in run_scenario(scenario, sim):
                     runs[scenario.name, run.controller] = run
+        with stage("anti-windup", "the slews again with anti-windup", stages):
+            for name in ANTI_WINDUP:
+                scenario = dataclasses.replace(
+                    scenarios[name].with_overrides(anti_windup=True), name=name + AW_SUFFIX
+                )
+                for run in run_scenario(scenario, sim):
+                    runs[scenario.name, run.controller] = run
             write_runs(list(runs.values()), out / "runs")
         with stage("fine", f"paper runs again at a {FINE_STEP_S} s step", stages):
             for name in first:
                 scenario = dataclasses.replace(scenarios[name], step=FINE_STEP_S)
                 fine_runs += run_scenario(scenario, sim, FINE_STEP_CONTROLLERS)
     with stage("report", "figures and report", stages):
-        plot_figures(runs, out)
-        report = write_report(out, runs, stages, d.summary(), fine_runs)
+        for direction in DIRECTIONS:
+            for signal in SIGNALS:
+                fig6(runs, out, direction, signal)
+        anti_windup_figure(runs, out, list(AW_FIGURE), AW_SUFFIX)
+        report = write_report(out, runs, stages, d.summary(), fine_runs, (AW_STEP, AW_SUFFIX))
     log.info("report: %s", report)
     return report

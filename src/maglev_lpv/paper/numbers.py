@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-NOMINAL, HIGH = "paper_ramp_nominal", "paper_ramp_1p6"
 NAMES = {
     "lpv": "LPV",
     "hinf_pointing": "pointing H∞",
@@ -13,17 +12,30 @@ NAMES = {
     "switching": "switching",
 }
 """Controller name → the name the paper uses."""
-"""The scenarios of the paper's Fig. 6 (nominal and 1.6× disturbance)."""
-DESIGN = "design"  # PaperNumber.scenario of the design numbers
+
+DESIGN, NOMINAL, HIGH = "design", "nominal", "1.6×"
+"""PaperNumber.case: the design, or the Fig. 6 ramp with the nominal or the 1.6× disturbance."""
+
+PRINTED, OPPOSING = "printed", "opposing"
+DIRECTIONS = {PRINTED: "τ_d as printed", OPPOSING: "τ_d opposing the slew"}
+"""The two disturbance directions the report runs (scenario key plant.disturbance_sign +1, −1)."""
+
+RAMPS = {
+    (NOMINAL, PRINTED): "paper_ramp_nominal",
+    (HIGH, PRINTED): "paper_ramp_1p6",
+    (NOMINAL, OPPOSING): "paper_ramp_nominal_opposing",
+    (HIGH, OPPOSING): "paper_ramp_1p6_opposing",
+}
+"""(case, direction) → the shipped scenario of the paper's 180° ramp."""
 
 
 @dataclass(frozen=True)
 class PaperNumber:
     """One number (or qualitative statement) of the paper's evaluation."""
 
-    scenario: str  # scenario name, or DESIGN
+    case: str  # NOMINAL, HIGH or DESIGN
     controller: str
-    quantity: str  # key of QUANTITIES (runs) or of design_numbers() (DESIGN)
+    quantity: str  # key of report.QUANTITIES (runs) or of report.design_numbers() (DESIGN)
     paper: str  # as the paper states it
 
 
@@ -53,6 +65,11 @@ PAPER_NUMBERS = (
     PaperNumber(HIGH, "switching", "t_first_reach_s", "fails to acquire the final attitude"),
 )
 """The paper's numbers, the only place they are written down."""
+
+FIG6_THETA_AXIS_DEG = (-35.0, 270.0)
+"""The θ axis of the paper's Fig. 6 [deg] (its lower end is a clue to the disturbance direction)."""
+FIG6_TIME_AXIS_S = (0.0, 500.0)
+
 DESIGN_LABELS = {
     "min_pm_deg": "smallest phase margin",
     "min_gm_db": "smallest absolute gain margin",

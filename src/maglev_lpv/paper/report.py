@@ -16,7 +16,23 @@ from ..cosim.run import Run
 from ..cosim.scenario import SCENARIO_DIR
 from ..design.settings import PAPER_DESIGN
 from ..interface import CONTROLLER_FMUS
-from .numbers import DESIGN, DESIGN_LABELS, HIGH, NAMES, NOMINAL, PAPER_NUMBERS
+from .findings import (
+    Finding,
+    anti_windup_findings,
+    direction_rows,
+    fitting_direction,
+    ranking_findings,
+)
+from .numbers import (
+    DESIGN,
+    DESIGN_LABELS,
+    DIRECTIONS,
+    NAMES,
+    OPPOSING,
+    PAPER_NUMBERS,
+    PRINTED,
+    RAMPS,
+)
 
 
 def _s(value: float | None) -> str:
@@ -114,6 +130,8 @@ def _metrics_table(runs: list[Run]) -> list[str]:
             r.scenario.name,
             NAMES[r.controller],
             f"{r.scenario.step:g}",
+            f"{r.scenario.disturbance_sign:+.0f}·{r.scenario.disturbance_scale:g}",
+            "on" if r.scenario.anti_windup else "off",
             *(
                 "never" if r.metrics[k] is None else f"{r.metrics[k]:.{d}f}"
                 for _, k, d in METRIC_COLUMNS
@@ -121,7 +139,8 @@ def _metrics_table(runs: list[Run]) -> list[str]:
         ]
         for r in runs
     ]
-    return _table(["scenario", "controller", "step [s]", *(c for c, _, _ in METRIC_COLUMNS)], rows)
+    header = ["scenario", "controller", "step [s]", "τ_d factor", "anti-windup"]
+    return _table([*header, *(c for c, _, _ in METRIC_COLUMNS)], rows)
 
 
 def _switching_setting(out: Path) -> str:
@@ -140,7 +159,7 @@ def _design_section(summary: dict) -> list[str]:
         [f"γ {NAMES[c]}", "not stated", design[f"gamma_{c}"]]
         for c in ("hinf_pointing", "hinf_slewing", "lpv")
     ]
-    paper = {(p.controller, p.quantity): p.paper for p in PAPER_NUMBERS if p.scenario == DESIGN}
+    paper = {(p.controller, p.quantity): p.paper for p in PAPER_NUMBERS if p.case == DESIGN}
     rows += [
         [
             f"{NAMES[c]}: {DESIGN_LABELS[key]}" + (" over ρ" if c == "lpv" else ""),
@@ -150,35 +169,168 @@ def _design_section(summary: dict) -> list[str]:
         for c in ("lpv", "hinf_pointing", "hinf_slewing")
         for key, _ in MARGIN_KEYS
     ]
-    return ["## Design", "", *_table(["quantity", "paper", "ours"], rows), ""]
+    lpv = summary.get("lpv") or {}
+    cert = lpv.get("certificate") or {}
+    dense = lpv.get("dense_grid") or {}
+    if lpv:
+        rows += [
+            ["LPV storage-function basis", "p0 + p1 ρ² + p2 ρ⁴", str(lpv.get("basis"))],
+            [
+                "LPV controller table",
+                "grid-based (LPVTools)",
+                f"{lpv.get('representation')}, {lpv.get('table_points')} entries, linear in ρ",
+            ],
+            [
+                "LPV induced L2 bound (certificate)",
+                "not stated",
+                f"{_number_text(cert.get('induced_l2_bound'), '', 4)} on "
+                f"{cert.get('grid_points')} ρ (largest frozen norm there "
+                f"{_number_text(cert.get('max_frozen_hinf_on_grid'), '', 4)})",
+            ],
+            [
+                "LPV frozen H∞ norms (checks)",
+                "not stated",
+                f"≤ {_number_text(dense.get('max_frozen_hinf'), '', 4)} on "
+                f"{len(dense.get('rho', []))} ρ",
+            ],
+        ]
+    return [
+        "## Design",
+        "",
+        *_table(["quantity", "paper", "ours"], rows),
+        "",
+        "The margins are those of the shipped table at every check point (linear "
+        "interpolation between its entries, as the FMU evaluates it).",
+        "",
+    ]
+
+
+def _direction_section(runs: dict[tuple[str, str], Run]) -> list[str]:
+    rows = direction_rows(runs)
+    table = []
+    for clue, by in rows:
+        cells = [
+            f"{text} ({'fits' if ok else 'does not fit' if ok is False else '—'})"
+            for text, ok in (by[d] for d in DIRECTIONS)
+        ]
+        table.append([clue.paper, clue.criterion, *cells])
+    best = fitting_direction(rows)
+    score = {d: sum(1 for _, by in rows if by[d][1]) for d in DIRECTIONS}
+    verdict = (
+        f"{score[PRINTED]} of {len(rows)} clues fit τ_d as printed, {score[OPPOSING]} fit τ_d "
+        "opposing the slew"
+        + (f": the paper's results fit **{DIRECTIONS[best]}**." if best else ".")
+    )
+    return [
+        "## Which way the disturbance pushes",
+        "",
+        "As printed, τ_d = s·(2.5 + 1.6 sin θ) µN·m pushes the satellite along the 0 → 180° slew "
+        "(at 1.6× it exceeds τ_max between 64° and 116°, where no controller can brake). The "
+        "paper's own statements about its runs decide the direction; our runs of both:",
+        "",
+        *_table(
+            ["the paper says", "criterion", *(f"ours, {v}" for v in DIRECTIONS.values())], table
+        ),
+        "",
+        verdict,
+        "",
+    ]
 
 
 def _paper_section(runs: dict[tuple[str, str], Run]) -> list[str]:
     rows = []
-    for p in (p for p in PAPER_NUMBERS if p.scenario != DESIGN):
+    for p in (p for p in PAPER_NUMBERS if p.case != DESIGN):
         label, ours = QUANTITIES[p.quantity]
-        run = runs.get((p.scenario, p.controller))
-        rows.append(
+        cells = []
+        for d in DIRECTIONS:
+            run = runs.get((RAMPS[p.case, d], p.controller))
+            cells.append(ours(run) if run else "not run")
+        rows.append([p.case, NAMES[p.controller], label, p.paper, *cells])
+    lines = ["## 180° ramp at 1 °/s from t = 20 s (paper Fig. 6)", ""]
+    for d, text in DIRECTIONS.items():
+        lines += [f"![θ, {text}](fig_theta_{d}.png)", ""]
+    lines += [
+        *_table(
             [
-                "1.6×" if p.scenario == HIGH else "nominal",
-                NAMES[p.controller],
-                label,
-                p.paper,
-                ours(run) if run else "not run",
-            ]
-        )
-    return [
-        "## 180° ramp at 1 °/s from t = 20 s (paper Fig. 6)",
-        "",
-        "![θ](fig_theta.png)",
-        "",
-        *_table(["disturbance", "controller", "quantity", "paper", "ours"], rows),
+                "disturbance",
+                "controller",
+                "quantity",
+                "paper",
+                *(f"ours, {v}" for v in DIRECTIONS.values()),
+            ],
+            rows,
+        ),
         "",
         "Applied torque and scheduling parameter of the same runs:",
         "",
-        "![τ](fig_torque.png)",
+    ]
+    for d, text in DIRECTIONS.items():
+        lines += [
+            f"![τ, {text}](fig_tau_applied_{d}.png)",
+            "",
+            f"![ρ, {text}](fig_rho_{d}.png)",
+            "",
+        ]
+    return lines
+
+
+def _finding_rows(findings: list[Finding]) -> list[list[str]]:
+    mark = {True: "yes", False: "**no**", None: "not run"}
+    return [[f.claim, mark[f.holds], f.evidence] for f in findings]
+
+
+def _findings_section(
+    runs: dict[tuple[str, str], Run], summary: dict, step: str, suffix: str
+) -> list[str]:
+    dense = (summary.get("lpv") or {}).get("dense_grid") or {}
+    pm, gm = dense.get("min_pm_deg"), dense.get("min_gm_db")
+    margins = []
+    if isinstance(pm, float) and isinstance(gm, float):
+        margins = [
+            Finding(
+                "the LPV table has PM ≥ 40° and a gain margin ≥ 6 dB over ρ "
+                "(paper: 44.03°, 13.15 dB)",
+                pm >= 40.0 and gm >= 6.0,
+                f"min PM {pm:.2f}°, min gain margin {gm:.2f} dB on {len(dense.get('rho', []))} ρ",
+            )
+        ]
+    lines = ["## What reproduces the paper and what does not", ""]
+    for d, text in DIRECTIONS.items():
+        lines += [
+            f"The paper's ranking with {text}:",
+            "",
+            *_table(["claim", "holds", "ours"], _finding_rows(ranking_findings(runs, d))),
+            "",
+        ]
+    lines += [
+        "Design and anti-windup (the latter not in the paper, which names it future work):",
         "",
-        "![ρ](fig_rho.png)",
+        *_table(
+            ["claim", "holds", "ours"],
+            _finding_rows(margins + anti_windup_findings(runs, step, suffix)),
+        ),
+        "",
+    ]
+    return lines
+
+
+def _anti_windup_section(runs: dict[tuple[str, str], Run], suffix: str) -> list[str]:
+    pairs = [
+        (runs[s.removesuffix(suffix), c], r)
+        for (s, c), r in runs.items()
+        if s.endswith(suffix) and (s.removesuffix(suffix), c) in runs
+    ]
+    return [
+        "## Anti-windup",
+        "",
+        "Every controller FMU has an `anti_windup` parameter (off by default: the paper's "
+        "controllers are the paper's). On, it freezes the controller's slowest real mode (its "
+        "near-integrator, the W_e pole) in a step where the torque would exceed τ_max and that "
+        "mode pushes it further; it needs only A, C and τ_max. Each run without and with it:",
+        "",
+        "![anti-windup](fig_anti_windup.png)",
+        "",
+        *_metrics_table([r for pair in pairs for r in pair]),
         "",
     ]
 
@@ -205,9 +357,13 @@ def write_report(
     stages: dict[str, float],
     summary: dict,
     fine_runs: Sequence[Run] = (),
+    anti_windup: tuple[str, str] = ("step_slew_opposing", "_aw"),
 ) -> Path:
-    """Write out/report.md: the paper's numbers beside ours, the figures, every run's metrics,
-    and the paper runs again at a smaller communication step (`fine_runs`, if any)."""
+    """Write out/report.md: the design, the disturbance direction the paper fits, the paper's
+    numbers beside ours for both directions, what reproduces and what does not, the anti-windup
+    runs (scenario name + anti_windup[1]; anti_windup[0]: the step whose settling is checked),
+    every run's metrics and the paper runs again at a smaller step (`fine_runs`, if any)."""
+    step_scenario, suffix = anti_windup
     settings = summary.get("lpv_settings") or {}
     steps = sorted({f"{r.scenario.step:g} s" for r in runs.values()})
     step = ", ".join(steps) or "—"
@@ -225,14 +381,17 @@ def write_report(
         "`fmus/`, co-simulated with fmpy at a fixed "
         f"communication step of {step} (the controllers discretized exactly by zero-order hold "
         f"at that step); switching baseline: {_switching_setting(out)}; scenarios from "
-        f"`cosim/{SCENARIO_DIR.name}/` (`{NOMINAL}.toml`, `{HIGH}.toml`).",
+        f"`cosim/{SCENARIO_DIR.name}/`.",
         "",
         *_design_section(summary),
+        *_direction_section(runs),
         *_paper_section(runs),
+        *_findings_section(runs, summary, step_scenario, suffix),
+        *_anti_windup_section(runs, suffix),
         "## Every run",
         "",
-        "`runs/metrics.json`, CSV files in `runs/<scenario>/<controller>.csv`; impulse = "
-        "∫|τ| dt / lever arm (propellant proxy).",
+        "`runs/metrics.json`, CSV files in `runs/<scenario>/<controller>.csv`; τ_d factor = "
+        "sign·scale of the disturbance; impulse = ∫|τ| dt / lever arm (propellant proxy).",
         "",
         *_metrics_table(list(runs.values())),
         "",

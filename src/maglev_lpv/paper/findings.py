@@ -1,0 +1,232 @@
+"""What our runs say about the paper's claims: which disturbance direction its results fit, and
+which of its conclusions our closed loops reproduce. Every verdict is computed from the runs, with
+the criterion stated beside it."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..cosim.metrics import saturation_intervals
+from ..cosim.run import Run
+from .numbers import DIRECTIONS, FIG6_THETA_AXIS_DEG, HIGH, NOMINAL, OPPOSING, RAMPS
+
+Runs = dict[tuple[str, str], Run]
+START_S = 100.0  # the start of the slew: where a disturbance against it pushes θ below 0
+
+
+def spans(run: Run) -> list[tuple[float, float]]:
+    """Saturation intervals [s] of a run (|τ_cmd| > τ_max)."""
+    return saturation_intervals(run.trajectory, run.scenario.plant_model().tau_max)
+
+
+def overlap(a: tuple[float, float], b: tuple[float, float]) -> float:
+    """Intersection over union of two intervals (0 … 1)."""
+    inter = max(0.0, min(a[1], b[1]) - max(a[0], b[0]))
+    union = max(a[1], b[1]) - min(a[0], b[0])
+    return inter / union if union > 0 else 0.0
+
+
+def saturated_within(run: Run, start: float, end: float) -> float:
+    """Seconds of saturation inside [start, end] [s]."""
+    return sum(max(0.0, min(b, end) - max(a, start)) for a, b in spans(run))
+
+
+@dataclass(frozen=True)
+class Clue:
+    """A statement of the paper about its Fig. 6 runs that depends on the disturbance direction."""
+
+    paper: str
+    criterion: str
+    measure: Callable[[Callable[[str, str], Run | None]], tuple[str, bool | None]]
+
+
+def _first_saturation(case: str, paper: tuple[float, float], min_overlap: float) -> Callable:
+    def measure(get: Callable[[str, str], Run | None]) -> tuple[str, bool | None]:
+        run = get(case, "hinf_pointing")
+        if run is None:
+            return "not run", None
+        s = spans(run)
+        if not s:
+            return "never saturated", False
+        first = max(s, key=lambda ab: overlap(ab, paper))  # the interval nearest the paper's
+        return f"{first[0]:.1f}–{first[1]:.1f} s", overlap(first, paper) >= min_overlap
+
+    return measure
+
+
+def _pointing_overshoot(get: Callable[[str, str], Run | None]) -> tuple[str, bool | None]:
+    run = get(HIGH, "hinf_pointing")
+    if run is None:
+        return "not run", None
+    pct = run.metrics["overshoot_pct"]
+    return f"{pct:.1f} %", 18.0 <= pct <= 72.0
+
+
+def _slewing_reach(get: Callable[[str, str], Run | None]) -> tuple[str, bool | None]:
+    run = get(NOMINAL, "hinf_slewing")
+    if run is None:
+        return "not run", None
+    reach = run.metrics["t_first_reach_s"]
+    if reach is None:
+        return f"never (ends {run.metrics['final_error_deg']:+.1f}° off)", True
+    return f"reaches 180° at {reach:.1f} s", False
+
+
+def _theta_minimum(get: Callable[[str, str], Run | None]) -> tuple[str, bool | None]:
+    lows = [
+        math.degrees(float(np.min(r.trajectory.theta[r.trajectory.time <= START_S])))
+        for case in (NOMINAL, HIGH)
+        for c in ("lpv", "hinf_pointing", "switching")
+        if (r := get(case, c)) is not None
+    ]
+    if not lows:
+        return "not run", None
+    return f"lowest θ {min(lows):.1f}°", min(lows) < -1.0
+
+
+CLUES = (
+    Clue(
+        "pointing H∞ saturated for the first 65 s of the slew (nominal)",
+        "its saturation interval overlaps 20–85 s by ≥ 50 %",
+        _first_saturation(NOMINAL, (20.0, 85.0), 0.5),
+    ),
+    Clue(
+        "pointing H∞ at 1.6× saturated from 22 s until 224 s",
+        "its saturation interval overlaps 22–224 s by ≥ 50 %",
+        _first_saturation(HIGH, (22.0, 224.0), 0.5),
+    ),
+    Clue("pointing H∞ at 1.6× overshoots ≈ 36 %", "overshoot within 18–72 %", _pointing_overshoot),
+    Clue(
+        "the slewing H∞ controller fails to reach the final attitude (nominal)",
+        "it never reaches 180°",
+        _slewing_reach,
+    ),
+    Clue(
+        f"Fig. 6's θ axis reaches down to {FIG6_THETA_AXIS_DEG[0]:g}°",
+        f"θ of a Fig. 6 run goes below −1° in the first {START_S:g} s",
+        _theta_minimum,
+    ),
+)
+"""The direction clues, in the order of the report's table."""
+
+
+def getter(runs: Runs, direction: str) -> Callable[[str, str], Run | None]:
+    """(case, controller) → the run of the paper's ramp in `direction` (None if not run)."""
+    return lambda case, controller: runs.get((RAMPS[case, direction], controller))
+
+
+def direction_rows(runs: Runs) -> list[tuple[Clue, dict[str, tuple[str, bool | None]]]]:
+    """Every clue with our value and whether it fits, per direction."""
+    return [(c, {d: c.measure(getter(runs, d)) for d in DIRECTIONS}) for c in CLUES]
+
+
+def fitting_direction(rows: list) -> str | None:
+    """The direction that fits more clues (None on a tie)."""
+    score = {d: sum(1 for _, by in rows if by[d][1]) for d in DIRECTIONS}
+    best = max(score, key=score.get)
+    return None if list(score.values()).count(score[best]) > 1 else best
+
+
+@dataclass(frozen=True)
+class Finding:
+    """A conclusion of the paper, checked on our runs: holds (True/False, None if not run)."""
+
+    claim: str
+    holds: bool | None
+    evidence: str
+
+
+def _pct(run: Run) -> str:
+    return f"{run.metrics['overshoot_pct']:.1f} %"
+
+
+def _t(value: float | None) -> str:
+    return "never" if value is None else f"{value:.0f} s"
+
+
+def ranking_findings(runs: Runs, direction: str = OPPOSING) -> list[Finding]:
+    """The paper's ranking on the Fig. 6 ramps in `direction` (the paper's conclusion)."""
+    get = getter(runs, direction)
+    out = []
+    lpv, pointing = get(HIGH, "lpv"), get(HIGH, "hinf_pointing")
+    if lpv and pointing:
+        a, b = lpv.metrics["overshoot_pct"], pointing.metrics["overshoot_pct"]
+        out.append(
+            Finding(
+                "at 1.6× the LPV overshoot is ≤ 15 % and below pointing H∞'s",
+                a <= 15.0 and a < b,
+                f"LPV {a:.1f} %, pointing H∞ {b:.1f} %",
+            )
+        )
+    for case in (NOMINAL, HIGH):
+        run = get(case, "lpv")
+        if run:
+            t = run.metrics["t_settle_1deg_s"]
+            out.append(
+                Finding(
+                    f"the LPV loop gets inside 1° before 600 s ({case})",
+                    t is not None and t < 600.0,
+                    f"inside 1° after {_t(t)}",
+                )
+            )
+    if pointing:
+        sat = saturated_within(pointing, 20.0, 200.0)
+        out.append(
+            Finding(
+                "pointing H∞ is saturated over most of the slew at 1.6× (20–200 s)",
+                sat > 90.0,
+                f"saturated {sat:.0f} s of the 180 s slew",
+            )
+        )
+    slewing = get(NOMINAL, "hinf_slewing")
+    if slewing:
+        reach = slewing.metrics["t_first_reach_s"]
+        err = slewing.metrics["final_error_deg"]
+        text = "never reaches 180°" if reach is None else f"first reaches 180° at {reach:.0f} s"
+        out.append(
+            Finding(
+                "the slewing H∞ controller does not reach 180° (nominal)",
+                reach is None,
+                f"{text}, final error {err:+.1f}°",
+            )
+        )
+    switching = get(HIGH, "switching")
+    if switching:
+        t = switching.metrics["t_settle_1deg_s"]
+        out.append(
+            Finding(
+                "the switching baseline fails to acquire the attitude at 1.6×",
+                t is None,
+                f"inside 1° after {_t(t)}, overshoot {_pct(switching)}",
+            )
+        )
+    return out
+
+
+def anti_windup_findings(runs: Runs, step: str, suffix: str) -> list[Finding]:
+    """The 180° step settles inside 1° with anti-windup (scenario `step` + `suffix`) for the LPV
+    and the pointing H∞ controller, and what it did without."""
+    out = []
+    for c in ("lpv", "hinf_pointing"):
+        on, off = runs.get((step + suffix, c)), runs.get((step, c))
+        if on is None:
+            continue
+        t = on.metrics["t_settle_1deg_s"]
+        before = (
+            f"; without: overshoot {_pct(off)}, inside 1° after "
+            + _t(off.metrics["t_settle_1deg_s"])
+            if off
+            else ""
+        )
+        out.append(
+            Finding(
+                f"with anti-windup the 180° step settles inside 1° ({c})",
+                t is not None,
+                f"overshoot {_pct(on)}, inside 1° after {_t(t)}" + before,
+            )
+        )
+    return out
