@@ -176,3 +176,11 @@ def test_install_page_error_example(fmus) -> None:
         assert any("parameter tau_max = 0.0 must be > 0" in m for m in plant.errors())
     finally:
         plant.close()
+
+
+def test_the_variable_table_lists_every_fmu_parameter(built) -> None:
+    page = (DOCS / "README.md").read_text()
+    for model, path in built.paths.items():
+        names = parameter_starts(path)
+        missing = [n for n in names if f"`{n}`" not in page]
+        assert not missing, (model, missing)
