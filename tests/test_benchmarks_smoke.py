@@ -1,4 +1,4 @@
-"""Smoke test of the benchmark code (issue 7) at tiny sizes: it runs and writes its table.
+"""Smoke test of the benchmark code at tiny sizes: it runs and writes its table.
 
 Nothing here is timed against a target; the benchmarks themselves run with `python -m benchmarks`.
 """

@@ -31,14 +31,18 @@ def sim(fmus):
         yield s
 
 
-def in_process_law(fmus: Path, controller: str, h: float):
-    """The in-process counterpart of a controller FMU (switching: the FMU's default settings)."""
+def in_process_law(fmus: Path, scenario, controller: str):
+    """The in-process counterpart of a controller FMU with the scenario's parameters (switching:
+    the FMU's default thresholds)."""
     tables = {
         name: read_controller(fmus / "controllers" / f"{name}.json")
         for name in ("lpv", "hinf_pointing", "hinf_slewing")
     }
-    switching = parameter_starts(fmus / "fmus" / "SwitchingController.fmu")
-    return control_law(controller, tables, h, switching)
+    params = {
+        **parameter_starts(fmus / "fmus" / "SwitchingController.fmu"),
+        **scenario.controller_fmu_parameters(controller),
+    }
+    return control_law(controller, tables, scenario.step, params)
 
 
 def cosimulate(sim: CoSimulation, scenario, controller: str, **params):
@@ -50,12 +54,15 @@ def cosimulate(sim: CoSimulation, scenario, controller: str, **params):
 PAPER_RAMPS = ["paper_ramp_nominal", "paper_ramp_1p6"]
 
 
-def assert_cosimulation_matches_inprocess(sim: CoSimulation, root: Path, scenario_name: str):
+def assert_cosimulation_matches_inprocess(
+    sim: CoSimulation, root: Path, scenario_name: str, **overrides
+):
     """The independent check on one scenario, every controller: FMUs + fmpy master vs scipy."""
     scenario = load_scenario(SCENARIO_DIR / f"{scenario_name}.toml")
+    scenario = scenario.with_overrides(**overrides) if overrides else scenario
     for controller in scenario.controllers:
         co = cosimulate(sim, scenario, controller)
-        ref = simulate_inprocess(scenario, in_process_law(root, controller, scenario.step))
+        ref = simulate_inprocess(scenario, in_process_law(root, scenario, controller))
         assert co.time.size == ref.time.size == scenario.n_steps + 1
         # same sampled loop, different integrators (RK4 sub-steps vs DOP853) and expm codes:
         # ~1e-12° with the example tables, ~1e-6° with the real designs; the bar: well below 0.01°
@@ -92,6 +99,10 @@ def test_cosimulation_matches_the_inprocess_simulation_with_the_design(designed)
         pytest.skip("the design wrote no lpv.json")
     with CoSimulation(designed / "fmus") as sim:
         assert_cosimulation_matches_inprocess(sim, designed, "paper_ramp_1p6")
+        # the direction the paper fits, with every controller's anti-windup on
+        assert_cosimulation_matches_inprocess(
+            sim, designed, "paper_ramp_1p6_opposing", anti_windup=True
+        )
 
 
 def short(stop: float = 30.0, **plant) -> object:

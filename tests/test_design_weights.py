@@ -59,7 +59,9 @@ def test_literal_interpolation_misses_the_end_points():
     reu_p = w.at(w.rho_p).Reu / w.pointing.Reu
     expected = 1.0 + _literal_sigma_p(w) * (w.slewing.Reu / w.pointing.Reu - 1.0)
     assert reu_p == pytest.approx(expected, rel=1e-12)
-    assert reu_p - 1.0 == pytest.approx(0.37, abs=0.01)  # the measured 37 %
+    assert reu_p - 1.0 == pytest.approx(
+        0.37, abs=0.01
+    )  # the paper's formula taken literally: 37 % above R_eu,p
     assert w.at(w.rho_a).Reu < w.slewing.Reu * 0.99
 
 
