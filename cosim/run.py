@@ -2,14 +2,21 @@
 
 from __future__ import annotations
 
+import datetime
+import functools
+import hashlib
 import json
 import logging
 import math
 import time
+import zipfile
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..errors import FmuError, ParameterError
+from ..interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
+from ..metadata import package_version
 from .master import CoSimulation
 from .metrics import compute_metrics
 from .scenario import Scenario
@@ -28,6 +35,7 @@ class Run:
     metrics: dict[str, float | None]
     seconds: float  # wall-clock time of the simulation [s]
     tables: list[dict] = field(default_factory=list)  # CoSimulation.controller_tables
+    provenance: dict = field(default_factory=dict)  # what produced the run (provenance())
 
     @property
     def csv(self) -> str:
@@ -50,7 +58,30 @@ class Run:
             "table_representation": "+".join(t["representation"] for t in self.tables),
             "table_entries": [t["entries"] for t in self.tables],
             **self.metrics,
+            "provenance": self.provenance,
         }
+
+
+@functools.cache
+def _sha256(path: Path, size: int, mtime_ns: int) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a file (cached while its size and modification time stay the same)."""
+    st = Path(path).stat()
+    return _sha256(Path(path).resolve(), st.st_size, st.st_mtime_ns)
+
+
+def provenance(scenario: Scenario, sim: CoSimulation, controller: str) -> dict:
+    """SHA-256 of the scenario and of each FMU of the loop, the package version, the UTC time."""
+    models = (REFERENCE_FMU, CONTROLLER_FMUS[controller], PLANT_FMU)
+    return {
+        "scenario_sha256": scenario.fingerprint,
+        "fmu_sha256": {m: file_sha256(sim.fmus / f"{m}.fmu") for m in models},
+        "maglev_lpv": package_version(),
+        "utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+    }
 
 
 def _fmt(value: float | None, unit: str, digits: int = 1) -> str:
@@ -86,7 +117,10 @@ def run_one(scenario: Scenario, sim: CoSimulation, controller: str) -> Run:
         summary_line(metrics),
         extra={"run": f"{scenario.name} @ {scenario.step:g} s / {controller}", "seconds": seconds},
     )
-    return Run(scenario, controller, traj, metrics, seconds, sim.controller_tables(controller))
+    tables = sim.controller_tables(controller)
+    return Run(
+        scenario, controller, traj, metrics, seconds, tables, provenance(scenario, sim, controller)
+    )
 
 
 def run_scenario(
@@ -102,6 +136,37 @@ def _clean(value: object) -> object:
     return None if isinstance(value, float) and not math.isfinite(value) else value
 
 
+def check_fmus(folder: Path, controllers: Iterable[str]) -> None:
+    """FmuError unless the FMUs the controllers' loops need are in `folder` as zip archives."""
+    models = {REFERENCE_FMU, PLANT_FMU, *(CONTROLLER_FMUS[c] for c in controllers)}
+    for model in sorted(models):
+        path = Path(folder) / f"{model}.fmu"
+        if not path.is_file():
+            raise FmuError(f"FMU not found: {path} (run `maglev-lpv build-fmus`)")
+        if not zipfile.is_zipfile(path):
+            raise FmuError(
+                f"{path}: not an FMU (not a zip archive): rebuild it with `maglev-lpv build-fmus`"
+            )
+
+
+def read_metrics(out: Path) -> list[dict]:
+    """The entries of out/metrics.json ([] if there is none); ParameterError if it is not a
+    list of entries written by write_runs."""
+    path = Path(out) / "metrics.json"
+    if not path.exists():
+        return []
+    try:
+        entries = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ParameterError(
+            f"{path}: not a metrics file ({exc}): allowed a JSON list written "
+            "by maglev-lpv simulate; move it away"
+        ) from None
+    if not (isinstance(entries, list) and all(isinstance(e, dict) for e in entries)):
+        raise ParameterError(f"{path}: not a metrics file: allowed a JSON list of run entries")
+    return entries
+
+
 def write_runs(runs: list[Run], out: Path) -> Path:
     """Write each run's CSV under `out` and merge its entry into out/metrics.json.
 
@@ -110,7 +175,7 @@ def write_runs(runs: list[Run], out: Path) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "metrics.json"
-    entries = json.loads(path.read_text()) if path.is_file() else []
+    entries = read_metrics(out)
     done = {(r.scenario.name, r.controller) for r in runs}
     entries = [e for e in entries if (e.get("scenario"), e.get("controller")) not in done]
     for r in runs:

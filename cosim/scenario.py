@@ -32,7 +32,10 @@ The scenario's name is the file name without ``.toml``.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,6 +50,10 @@ SCENARIO_DIR = Path(__file__).parent / "scenarios"
 """The shipped scenario files."""
 
 PROFILES = ("ramp", "step")
+NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9_-]*"
+MAX_STEPS = 10_000_000  # communication steps of one run (8 signals of 8 bytes each per step)
+MAX_ANGLE_DEG = 36_000.0  # |angles| of a scenario [deg]: 100 turns
+MAX_RATE_RAD_S = 100.0  # |initial rate| [rad/s]
 TOP_KEYS = (
     "description",
     "controllers",
@@ -119,6 +126,15 @@ class Scenario:
     controller_parameters: dict[str, dict[str, float | bool]] = field(default_factory=dict)
     description: str = ""
     anti_windup: bool = False  # the anti-windup of every controller FMU
+    sha256: str = ""  # of the scenario file it was read from ("" if none)
+
+    @property
+    def fingerprint(self) -> str:
+        """SHA-256 of the scenario file, or of its canonical content if it has none."""
+        if self.sha256:
+            return self.sha256
+        canonical = json.dumps(self.to_toml(), sort_keys=True).encode()
+        return hashlib.sha256(canonical).hexdigest()
 
     @property
     def n_steps(self) -> int:
@@ -253,6 +269,9 @@ def _reference(source: str, d: dict) -> Reference:
     if "final_deg" not in d:
         _fail(source, "reference.final_deg", None, "a finite number (required)")
     num = {k: _number(source, f"reference.{k}", d[k]) for k in REFERENCE_KEYS[1:] if k in d}
+    for k in ("start_deg", "final_deg"):
+        if abs(num.get(k, 0.0)) > MAX_ANGLE_DEG:
+            _fail(source, f"reference.{k}", num[k], f"|{k}| <= {MAX_ANGLE_DEG:g}")
     if "rate_deg_s" in num:
         _number(source, "reference.rate_deg_s", num["rate_deg_s"], positive=True)
     if num.get("start_time_s", 0.0) < 0:
@@ -267,24 +286,48 @@ def _reference(source: str, d: dict) -> Reference:
     )
 
 
+def check_name(name: str, source: str) -> str:
+    """A scenario name, which becomes a folder name of the results: NAME_PATTERN only."""
+    if not (isinstance(name, str) and re.fullmatch(NAME_PATTERN, name)):
+        raise ScenarioError(
+            f"{source}: scenario name {name!r} is invalid: allowed letters, digits, '_' and '-' "
+            "(it names the results folder; the file name without .toml)"
+        )
+    return name
+
+
 def parse_scenario(d: dict, name: str, source: str = "<scenario>") -> Scenario:
     """Validate a scenario given as a dict (parsed TOML); `source` names it in error messages."""
+    check_name(name, source)
     _check_keys(source, "", d, TOP_KEYS)
     controllers = d.get("controllers")
     allowed = ", ".join(CONTROLLER_FMUS)
     if not isinstance(controllers, list) or not controllers:
         _fail(source, "controllers", controllers, f"a non-empty list of {allowed}")
     for c in controllers:
-        if c not in CONTROLLER_FMUS:
+        if not isinstance(c, str) or c not in CONTROLLER_FMUS:
             _fail(source, "controllers", c, f"a non-empty list of {allowed}")
+    if len(set(controllers)) < len(controllers):
+        _fail(source, "controllers", controllers, "each controller once")
     stop = _number(source, "stop_time_s", d.get("stop_time_s", DEFAULTS.stop_time), positive=True)
     step = _number(source, "step_s", d.get("step_s", DEFAULTS.step), positive=True)
     if step > stop or abs(stop / step - round(stop / step)) > 1e-9 * stop / step:
         _fail(source, "step_s", step, f"a divisor of stop_time_s = {stop} that is <= it")
+    if stop / step > MAX_STEPS:
+        _fail(
+            source,
+            "stop_time_s",
+            stop,
+            f"at most {MAX_STEPS:.0e} steps of step_s = {step} "
+            f"(a run keeps {MAX_STEPS * 64 / 2**20:.0f} MiB of signals)",
+        )
     reference = _reference(source, _table(source, "reference", d.get("reference")))
     plant = _table(source, "plant", d.get("plant", {}))
     _check_keys(source, "plant", plant, PLANT_KEYS)
     plant = {k: _number(source, f"plant.{k}", v) for k, v in plant.items()}
+    for key, limit in (("theta0", math.radians(MAX_ANGLE_DEG)), ("omega0", MAX_RATE_RAD_S)):
+        if abs(plant.get(key, 0.0)) > limit:
+            _fail(source, f"plant.{key}", plant[key], f"|{key}| <= {limit:g} (SI)")
     params = _table(source, "controller_parameters", d.get("controller_parameters", {}))
     _check_keys(source, "controller_parameters", params, tuple(CONTROLLER_FMUS))
     params = {
@@ -294,6 +337,14 @@ def parse_scenario(d: dict, name: str, source: str = "<scenario>") -> Scenario:
         }
         for c, p in params.items()
     }
+    for c in params:
+        if c not in controllers:
+            _fail(
+                source,
+                f"controller_parameters.{c}",
+                params[c],
+                f"parameters of the controllers the scenario runs ({', '.join(controllers)})",
+            )
     scenario = Scenario(
         name=name,
         controllers=tuple(controllers),
@@ -318,10 +369,13 @@ def load_scenario(path: Path) -> Scenario:
     if not path.is_file():
         raise ScenarioError(f"{path}: scenario file not found")
     try:
-        d = tomllib.loads(path.read_text())
+        d = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as e:
+        raise ScenarioError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML: {e}") from None
-    return parse_scenario(d, path.stem, str(path))
+    scenario = parse_scenario(d, path.stem, str(path))
+    return dataclasses.replace(scenario, sha256=hashlib.sha256(path.read_bytes()).hexdigest())
 
 
 def shipped_scenarios() -> list[Path]:

@@ -23,6 +23,7 @@ from xml.etree import ElementTree as ET
 import numpy as np
 from fmpy import read_model_description
 
+from ..errors import FmuError, ParameterError
 from ..interface import CONTROLLER_FMUS
 from .interop import CONNECTIONS, PLANT, SIGNALS, component_models, scenario_parameters
 from .scenario import Scenario
@@ -92,14 +93,14 @@ def export_ssp(scenario: Scenario, fmus: Path, out: Path, controller: str | None
     """
     controller = controller or scenario.controllers[0]
     if controller not in CONTROLLER_FMUS:
-        raise ValueError(
+        raise ParameterError(
             f"controller {controller!r} is invalid: allowed {', '.join(CONTROLLER_FMUS)}"
         )
     models = component_models(controller)
     paths = {c: Path(fmus) / f"{m}.fmu" for c, m in models.items()}
     for path in paths.values():
         if not path.is_file():
-            raise FileNotFoundError(f"FMU not found: {path} (run `maglev-lpv build-fmus`)")
+            raise FmuError(f"FMU not found: {path} (run `maglev-lpv build-fmus`)")
     descriptions = {c: read_model_description(str(p)) for c, p in paths.items()}
     variables = {c: {v.name: v for v in md.modelVariables} for c, md in descriptions.items()}
     values = scenario_parameters(scenario, controller)
@@ -110,7 +111,7 @@ def export_ssp(scenario: Scenario, fmus: Path, out: Path, controller: str | None
             if variables[c].get(k) is None or variables[c][k].causality != "parameter"
         ]
         if unknown:
-            raise ValueError(f"{models[c]}.fmu has no parameter(s) {', '.join(unknown)}")
+            raise FmuError(f"{models[c]}.fmu has no parameter(s) {', '.join(unknown)}")
 
     root = _el(
         None,

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import ParameterError
+
 SCHEMA = "maglev-lpv/controller/1"
 
 
@@ -55,8 +57,19 @@ class ControllerTable:
             for x in (self.A, self.B, self.C, self.D)
         )
         n = self.A.shape[1]
-        if self.A.shape != (m, n, n) or self.B.shape != (m, n, 1) or self.C.shape != (m, 1, n):
-            raise ValueError(f"controller {self.name!r}: inconsistent matrix shapes")
+        if (
+            self.A.shape != (m, n, n)
+            or self.B.shape != (m, n, 1)
+            or self.C.shape != (m, 1, n)
+            or self.D.shape != (m, 1, 1)
+        ):
+            raise ValueError(
+                f"controller {self.name!r}: inconsistent matrix shapes (A, B, C, D "
+                f"{self.A.shape}, {self.B.shape}, {self.C.shape}, {self.D.shape} for "
+                f"{m} rho entries; allowed (m, n, n), (m, n, 1), (m, 1, n), (m, 1, 1))"
+            )
+        if not np.all(np.isfinite(self.rho)) or not np.isfinite(self.gamma):
+            raise ValueError(f"controller {self.name!r}: rho and gamma must be finite")
         if m > 1 and np.any(np.diff(self.rho) <= 0):
             raise ValueError(f"controller {self.name!r}: rho must be strictly ascending")
         for key in ("A", "B", "C", "D"):
@@ -91,11 +104,44 @@ class ControllerTable:
         return path
 
 
+def _only_numbers(value: object) -> bool:
+    """True if `value` is a number or a (nested) list of numbers (no strings, no booleans)."""
+    if isinstance(value, list):
+        return all(_only_numbers(v) for v in value)
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
 def read_controller(path: Path) -> ControllerTable:
-    """Load a controller JSON file, checking the schema."""
-    d = json.loads(Path(path).read_text())
-    if d.get("schema") != SCHEMA:
-        raise ValueError(f"{path}: schema is {d.get('schema')!r}, expected {SCHEMA!r}")
+    """Load a controller JSON file, checking it strictly: JSON, the schema, every key, numbers
+    only (no strings or booleans), finite, consistent shapes, ρ strictly ascending.
+
+    Raises ParameterError naming the file and the field.
+    """
+    path = Path(path)
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ParameterError(f"{path}: controller file not found") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ParameterError(f"{path}: not a controller file ({exc})") from None
+    if not isinstance(d, dict) or d.get("schema") != SCHEMA:
+        got = d.get("schema") if isinstance(d, dict) else type(d).__name__
+        raise ParameterError(f"{path}: schema = {got!r} is invalid: allowed {SCHEMA!r}")
+    for key in ("name", "gamma", "rho", "A", "B", "C", "D"):
+        if key not in d:
+            raise ParameterError(f"{path}: {key} is missing")
+    if not isinstance(d["name"], str):
+        raise ParameterError(f"{path}: name = {d['name']!r} is invalid: allowed a string")
+    for key in ("gamma", "rho", "A", "B", "C", "D"):
+        if not _only_numbers(d[key]):
+            raise ParameterError(
+                f"{path}: {key} is invalid: allowed numbers only (no strings, no true/false)"
+            )
     core = {"schema", "name", "gamma", "rho", "A", "B", "C", "D", "units"}
     extra = {k: v for k, v in d.items() if k not in core}
-    return ControllerTable(d["name"], d["gamma"], d["rho"], d["A"], d["B"], d["C"], d["D"], extra)
+    try:
+        return ControllerTable(
+            d["name"], d["gamma"], d["rho"], d["A"], d["B"], d["C"], d["D"], extra
+        )
+    except ValueError as exc:
+        raise ParameterError(f"{path}: {exc}") from None

@@ -13,12 +13,18 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..design.plant import NOMINAL_PLANT
+import numpy as np
+
+from ..design.analysis import feedback_poles
+from ..design.artifacts import ControllerTable, read_controller
+from ..design.plant import NOMINAL_PLANT, MagLevPlant
+from ..errors import ParameterError
 from ..interface import CONTROLLER_DATA, CONTROLLER_FMUS, PAPER_RAMP, PLANT_FMU, REFERENCE_FMU
 from ..metadata import package_version
 
@@ -64,6 +70,26 @@ class {name}(_Slave):
 '''
 
 
+def check_controller(path: Path, plant: MagLevPlant = NOMINAL_PLANT) -> ControllerTable:
+    """Read a controller file strictly (design.artifacts.read_controller) and check that it
+    stabilizes the plant's linear loop at every table entry and between entries (midpoints, as
+    the FMU interpolates); ParameterError names the file and the ρ where it does not."""
+    table = read_controller(path)
+    rho = (
+        table.rho
+        if table.rho.size == 1
+        else np.sort(np.r_[table.rho, 0.5 * (table.rho[1:] + table.rho[:-1])])
+    )
+    for r in rho:
+        worst = float(np.max(feedback_poles(plant, table.at(r)).real))
+        if not worst < 0:
+            raise ParameterError(
+                f"{path}: the loop with the plant is unstable at ρ = {math.degrees(r):.4g}° "
+                f"(closed-loop pole real part {worst:.3g} 1/s): allowed stabilizing controllers"
+            )
+    return table
+
+
 def fmu_specs(controllers_dir: Path) -> list[FmuSpec]:
     """The FMUs to build from `controllers_dir`; LpvController only if lpv.json exists.
 
@@ -73,7 +99,7 @@ def fmu_specs(controllers_dir: Path) -> list[FmuSpec]:
     limit = {"tau_max": NOMINAL_PLANT.tau_max}
     missing = [f for f in (POINTING_FILE, SLEWING_FILE) if not (controllers_dir / f).is_file()]
     if missing:
-        raise FileNotFoundError(
+        raise ParameterError(
             f"controller file(s) {', '.join(missing)} not found in "
             f"{controllers_dir} (run `maglev-lpv design` first)"
         )
@@ -188,6 +214,9 @@ def build_fmus(controllers_dir: Path, out_dir: Path) -> dict[str, Path]:
     """
     controllers_dir, out_dir = Path(controllers_dir), Path(out_dir)
     specs = fmu_specs(controllers_dir)
+    files = sorted({f for s in specs for f in s.controller_files})
+    for name in files:  # every input checked before anything is written
+        check_controller(controllers_dir / name)
     if all(s.name != CONTROLLER_FMUS["lpv"] for s in specs):
         log.warning(
             "skipping %s: %s not found in %s (run the LPV synthesis first)",

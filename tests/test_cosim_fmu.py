@@ -1,6 +1,7 @@
 """The fmpy master with the real FMUs (built once per session from hand-made controller tables)."""
 
 import dataclasses
+import hashlib
 import json
 import math
 from pathlib import Path
@@ -17,6 +18,7 @@ from maglev_lpv.design.artifacts import read_controller
 import maglev_lpv
 from maglev_lpv.cli import main
 from maglev_lpv.errors import FmuError
+from maglev_lpv.interface import CONTROLLER_FMUS
 
 
 @pytest.fixture(scope="session")
@@ -184,7 +186,16 @@ def test_simulate_command_writes_csv_and_metrics(fmus, tmp_path, capsys):
             "table_representation",
             "table_entries",
             *METRIC_KEYS,
+            "provenance",
         ]
+        prov = e["provenance"]
+        assert set(prov) == {"scenario_sha256", "fmu_sha256", "maglev_lpv", "utc"}
+        assert prov["scenario_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+        assert set(prov["fmu_sha256"]) == {
+            "SlewReference",
+            "MagLevPlant",
+            CONTROLLER_FMUS[e["controller"]],
+        }
         assert e["disturbance_scale"] == 1.6 and e["disturbance_sign"] == 1.0
         assert e["anti_windup"] is False and e["controller_parameters"] == {}
     assert [e["table_entries"] for e in entries] == [[3], [1]]

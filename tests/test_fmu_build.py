@@ -16,6 +16,8 @@ from maglev_lpv.design.plant import NOMINAL_PLANT
 from maglev_lpv.fmu_src.build import build_fmu, build_fmus, fmu_specs
 from support import ALL_FMUS, write_controllers
 
+from maglev_lpv.errors import ParameterError
+
 
 @pytest.fixture(scope="session")
 def fmus(built):
@@ -136,7 +138,7 @@ def test_missing_lpv_is_skipped_with_a_message(tmp_path: Path, caplog) -> None:
 
 def test_missing_hinf_file_is_a_clear_error(tmp_path: Path) -> None:
     (tmp_path / "c").mkdir()
-    with pytest.raises(FileNotFoundError, match="hinf_pointing.json, hinf_slewing.json"):
+    with pytest.raises(ParameterError, match="hinf_pointing.json, hinf_slewing.json"):
         build_fmus(tmp_path / "c", tmp_path / "f")
 
 

@@ -16,6 +16,7 @@ from maglev_lpv.cosim.scenario import CONTROLLER_FMUS, SCENARIO_DIR
 from maglev_lpv.cosim.ssp import export_ssp, fmpy_parameter_set, fmpy_ssp_trajectory, ssp_step
 
 from maglev_lpv.cli import main
+from maglev_lpv.errors import FmuError, ParameterError
 
 
 @pytest.fixture(scope="session")
@@ -100,9 +101,9 @@ def test_parameter_set_holds_the_scenario_values(ssp) -> None:
 
 def test_export_errors(fmus, tmp_path) -> None:
     sc = common.scenario(NAME)
-    with pytest.raises(ValueError, match="allowed lpv, hinf_pointing"):
+    with pytest.raises(ParameterError, match="allowed lpv, hinf_pointing"):
         export_ssp(sc, fmus, tmp_path / "x.ssp", controller="pid")
-    with pytest.raises(FileNotFoundError, match="FMU not found"):
+    with pytest.raises(FmuError, match="FMU not found"):
         export_ssp(sc, tmp_path, tmp_path / "x.ssp")
 
 

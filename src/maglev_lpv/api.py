@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 from .design.settings import PAPER_DESIGN, DesignSettings, Structure
 from .errors import FmuError, ParameterError
+from .outputs import output_folder
 
 if TYPE_CHECKING:
     from .cosim.run import Run
@@ -102,7 +103,8 @@ def build_fmus(design_or_controllers: Design | str | Path, out: str | Path) -> d
         A ``Design`` or the folder of controller JSON files (``maglev-lpv design --out D``
         writes them to ``D/controllers``).
     out : path
-        Output folder; one ``<Model>.fmu`` per model.
+        Output folder; one ``<Model>.fmu`` per model. It is replaced as a whole, and only when
+        every FMU has been built (a failed build leaves the previous folder as it was).
 
     Returns
     -------
@@ -119,12 +121,16 @@ def build_fmus(design_or_controllers: Design | str | Path, out: str | Path) -> d
     from .design.pipeline import Design
     from .fmu_src.build import build_fmus as build
 
-    if isinstance(design_or_controllers, Design):
-        with tempfile.TemporaryDirectory(prefix="maglev_controllers_") as tmp:
+    with tempfile.TemporaryDirectory(prefix="maglev_controllers_") as tmp:
+        if isinstance(design_or_controllers, Design):
             for name, table in design_or_controllers.controllers.items():
                 table.write(Path(tmp) / f"{name}.json")
-            return build(Path(tmp), Path(out))
-    return build(Path(design_or_controllers), Path(out))
+            controllers = Path(tmp)
+        else:
+            controllers = Path(design_or_controllers)
+        with output_folder(Path(out), inputs=[controllers]) as new:
+            built = build(controllers, new)
+    return {name: Path(out) / path.name for name, path in built.items()}
 
 
 def _fmu_folder(fmus: str | Path | Mapping[str, Path]) -> Path:

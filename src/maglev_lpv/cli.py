@@ -9,11 +9,13 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import shutil
 import sys
 from pathlib import Path
 
 from .design.settings import PAPER_DESIGN, STRUCTURES
 from .errors import MaglevError
+from .outputs import output_file, output_folder
 
 log = logging.getLogger("maglev_lpv")
 
@@ -21,8 +23,11 @@ log = logging.getLogger("maglev_lpv")
 def _design(args: argparse.Namespace) -> int:
     from .api import design
 
-    d = design(nu=math.radians(args.nu), grid=args.grid, structure=args.structure)
-    d.write(Path(args.out))
+    with output_folder(Path(args.out), keep=True) as tmp:
+        for own in ("controllers", "design"):  # this command's outputs: none of them kept
+            shutil.rmtree(tmp / own, ignore_errors=True)
+        d = design(nu=math.radians(args.nu), grid=args.grid, structure=args.structure)
+        d.write(tmp)
     return 0
 
 
@@ -35,19 +40,24 @@ def _build_fmus(args: argparse.Namespace) -> int:
 
 def _simulate(args: argparse.Namespace) -> int:
     from .api import simulate
-    from .cosim.run import write_runs
+    from .cosim.run import check_fmus, read_metrics, write_runs
     from .cosim.scenario import resolve_scenario
 
     scenario = resolve_scenario(args.scenario)
-    log.info("scenario %s: %s", scenario.name, scenario.description)
-    write_runs(simulate(scenario, Path(args.fmus)), Path(args.out))
+    fmus = Path(args.fmus)
+    check_fmus(fmus, scenario.controllers)
+    with output_folder(Path(args.out), inputs=[fmus], keep=True) as tmp:
+        read_metrics(tmp)  # a corrupt metrics.json is found before the runs, not after
+        log.info("scenario %s: %s", scenario.name, scenario.description)
+        write_runs(simulate(scenario, fmus), tmp)
     return 0
 
 
 def _paper(args: argparse.Namespace) -> int:
     from .paper.job import run_paper
 
-    run_paper(Path(args.out))
+    with output_folder(Path(args.out)) as tmp:
+        run_paper(tmp, label=str(args.out))
     return 0
 
 
@@ -55,19 +65,19 @@ def _export_ssp(args: argparse.Namespace) -> int:
     from .cosim.scenario import resolve_scenario
     from .cosim.ssp import export_ssp
 
-    path = export_ssp(
-        resolve_scenario(args.scenario), Path(args.fmus), Path(args.out), args.controller
-    )
-    log.info("wrote %s", path)
+    scenario = resolve_scenario(args.scenario)
+    with output_file(Path(args.out), inputs=[Path(args.fmus)]) as tmp:
+        export_ssp(scenario, Path(args.fmus), tmp, args.controller)
+    log.info("wrote %s", args.out)
     return 0
 
 
 def _export_crosscheck(args: argparse.Namespace) -> int:
     from .cosim.crosscheck import DEFAULT_SCENARIO, export_crosscheck
 
-    folders = export_crosscheck(
-        Path(args.fmus), Path(args.out), Path(args.scenario) if args.scenario else DEFAULT_SCENARIO
-    )
+    scenario = Path(args.scenario) if args.scenario else DEFAULT_SCENARIO
+    with output_folder(Path(args.out), inputs=[Path(args.fmus)]) as tmp:
+        folders = export_crosscheck(Path(args.fmus), tmp, scenario)
     log.info("wrote %d cross-check model folders under %s", len(folders), args.out)
     return 0
 

@@ -48,11 +48,12 @@ def stage(key: str, title: str, times: dict[str, float]) -> Iterator[None]:
     )
 
 
-def run_paper(out: Path, make_design: Callable[[], Any] = design) -> Path:
+def run_paper(out: Path, make_design: Callable[[], Any] = design, label: str | None = None) -> Path:
     """The paper job: the paper's design, FMUs, every shipped scenario, figures, report.md.
 
     make_design: returns the design (an object with write(out) and summary(), by default
-    maglev_lpv.design() with the paper's settings).
+    maglev_lpv.design() with the paper's settings); label: the output folder as the report names
+    it (default `out`; the command line writes into a temporary folder that becomes --out).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -93,6 +94,8 @@ def run_paper(out: Path, make_design: Callable[[], Any] = design) -> Path:
             for signal in SIGNALS:
                 fig6(runs, out, direction, signal)
         anti_windup_figure(runs, out, list(AW_FIGURE), AW_SUFFIX)
-        report = write_report(out, runs, stages, d.summary(), fine_runs, (AW_STEP, AW_SUFFIX))
+        report = write_report(
+            out, runs, stages, d.summary(), fine_runs, (AW_STEP, AW_SUFFIX), label=label
+        )
     log.info("report: %s", report)
     return report
