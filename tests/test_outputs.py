@@ -251,3 +251,11 @@ def test_check_output_refuses_an_output_inside_an_input(tmp_path):
         check_output(tmp_path / "fmus" / "x", inputs=[tmp_path / "fmus"])
     assert check_output(tmp_path / "new" / "x") == (tmp_path / "new" / "x").resolve()
     assert SCENARIO_DIR.is_dir()
+
+
+def test_outputs_get_the_permissions_of_a_plain_folder(tmp_path):
+    plain = tmp_path / "plain"
+    plain.mkdir()
+    with output_folder(tmp_path / "made") as tmp:
+        (tmp / "x").write_text("1")
+    assert (tmp_path / "made").stat().st_mode == plain.stat().st_mode

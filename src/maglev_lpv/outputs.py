@@ -25,6 +25,18 @@ from .errors import ParameterError
 LOCK_WAIT_S = 60.0
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _fresh(path: Path, mode: int) -> Path:
+    """Give a mkdtemp/mkstemp path (0700/0600) the permissions a plain mkdir/open would give."""
+    os.chmod(path, mode & ~_umask())
+    return path
+
+
 def check_output(out: Path, inputs: Iterable[Path] = (), field: str = "--out") -> Path:
     """`out` resolved, after checking that it can be written and touches no input.
 
@@ -103,7 +115,7 @@ def output_folder(
     if out.exists() and not out.is_dir():
         raise ParameterError(f"{field} = {str(out)!r} is invalid: it is a file, allowed a folder")
     with locked(out):
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent))
+        tmp = _fresh(Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent)), 0o777)
         try:
             if keep and out.is_dir():
                 shutil.copytree(out, tmp, dirs_exist_ok=True, symlinks=True)
@@ -122,7 +134,7 @@ def output_file(out: Path, inputs: Iterable[Path] = (), field: str = "--out") ->
     with locked(out):
         fd, name = tempfile.mkstemp(prefix=f".{out.name}.new-", dir=out.parent)
         os.close(fd)
-        tmp = Path(name)
+        tmp = _fresh(Path(name), 0o666)
         try:
             yield tmp
             os.replace(tmp, out)
