@@ -91,9 +91,12 @@ def feedback_poles(plant: MagLevPlant, K: SS) -> np.ndarray:
     return np.linalg.eigvals(A)
 
 
-def _crossings(f: Callable[[np.ndarray], np.ndarray], w: np.ndarray) -> list[float]:
-    """Roots of the real, vectorized f(ω) between its sign changes on the grid w (brentq)."""
-    v = f(w)
+def _crossings(
+    f: Callable[[np.ndarray], np.ndarray], w: np.ndarray, v: np.ndarray | None = None
+) -> list[float]:
+    """Roots of the real, vectorized f(ω) between its sign changes on the grid w (brentq);
+    v: f(w) if already known."""
+    v = f(w) if v is None else v
     idx = np.nonzero(np.sign(v[:-1]) * np.sign(v[1:]) < 0)[0]
 
     def scalar(x: float) -> float:
@@ -119,15 +122,22 @@ def margins(plant: MagLevPlant, K: SS, w: np.ndarray = MARGIN_GRID) -> dict:
     def L(x: float) -> complex:
         return complex(loop_response(plant, K, np.array([x]))[0])
 
-    w180 = [x for x in _crossings(lambda v: loop_response(plant, K, v).imag, w) if L(x).real < 0]
+    def im_L(v: np.ndarray) -> np.ndarray:
+        return loop_response(plant, K, v).imag
+
+    def log_abs_L(v: np.ndarray) -> np.ndarray:
+        return np.log(np.abs(loop_response(plant, K, v)))
+
+    Lw = loop_response(plant, K, w)  # one sweep for the crossings and the peak sensitivity
+    w180 = [x for x in _crossings(im_L, w, Lw.imag) if L(x).real < 0]
     gm = [-20.0 * math.log10(abs(L(x))) for x in w180]
-    wc = _crossings(lambda v: np.log(np.abs(loop_response(plant, K, v))), w)
+    wc = _crossings(log_abs_L, w, np.log(np.abs(Lw)))
     pm = [(math.degrees(np.angle(L(x))) + 360.0) % 360.0 - 180.0 for x in wc]
     pm = [p + 360.0 if p <= -180.0 else p for p in pm]
     upper = [g for g in gm if g > 0]
     lower = [g for g in gm if g < 0]
     i_pm = int(np.argmin(pm)) if pm else None
-    s_peak = np.max(np.abs(1.0 / (1.0 + loop_response(plant, K, w))))
+    s_peak = np.max(np.abs(1.0 / (1.0 + Lw)))
     poles = feedback_poles(plant, K)
     c_gm, c_pm, _sm, _wg, _wp, _ws = ct.stability_margins(ct.ss(*plant.linear_ss()) * ct.ss(*K))
     return {
