@@ -91,18 +91,11 @@ def feedback_poles(plant: MagLevPlant, K: SS) -> np.ndarray:
     return np.linalg.eigvals(A)
 
 
-def _crossings(
-    f: Callable[[np.ndarray], np.ndarray], w: np.ndarray, v: np.ndarray | None = None
-) -> list[float]:
-    """Roots of the real, vectorized f(ω) between its sign changes on the grid w (brentq);
-    v: f(w) if already known."""
-    v = f(w) if v is None else v
+def _crossings(f: Callable[[float], float], w: np.ndarray, v: np.ndarray) -> list[float]:
+    """Roots of the real f(ω) between the sign changes of its values v = f(w) on the grid w
+    (brentq)."""
     idx = np.nonzero(np.sign(v[:-1]) * np.sign(v[1:]) < 0)[0]
-
-    def scalar(x: float) -> float:
-        return float(f(np.array([x]))[0])
-
-    return [brentq(scalar, w[i], w[i + 1], xtol=1e-14 * w[i], rtol=1e-12) for i in idx]
+    return [brentq(f, w[i], w[i + 1], xtol=1e-14 * w[i], rtol=1e-12) for i in idx]
 
 
 def margins(plant: MagLevPlant, K: SS, w: np.ndarray = MARGIN_GRID) -> dict:
@@ -119,14 +112,19 @@ def margins(plant: MagLevPlant, K: SS, w: np.ndarray = MARGIN_GRID) -> dict:
     """
     w = np.asarray(w, dtype=float)
 
+    AK, BK, CK, DK = (np.atleast_2d(np.asarray(x, dtype=float)) for x in K)
+    I_K = np.eye(AK.shape[0])
+
     def L(x: float) -> complex:
-        return complex(loop_response(plant, K, np.array([x]))[0])
+        """L(jx) at one frequency x [rad/s] (loop_response without its batch overhead)."""
+        k = CK @ np.linalg.solve(1j * x * I_K - AK, BK) + DK if AK.size else DK
+        return complex(plant_response(plant, x) * k[0, 0])
 
-    def im_L(v: np.ndarray) -> np.ndarray:
-        return loop_response(plant, K, v).imag
+    def im_L(x: float) -> float:
+        return L(x).imag
 
-    def log_abs_L(v: np.ndarray) -> np.ndarray:
-        return np.log(np.abs(loop_response(plant, K, v)))
+    def log_abs_L(x: float) -> float:
+        return math.log(abs(L(x)))
 
     Lw = loop_response(plant, K, w)  # one sweep for the crossings and the peak sensitivity
     w180 = [x for x in _crossings(im_L, w, Lw.imag) if L(x).real < 0]
