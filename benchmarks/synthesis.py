@@ -239,6 +239,57 @@ def paper_design_split(
     }
 
 
+def run_design_split(repeats: int) -> dict[str, Any]:
+    """The whole `run_design` with the paper's settings, instrumented: its step times
+    (Design.times, the LPV steps from LpvDesign.times), the layer totals, and the ratios of the
+    total to Clarabel's own solve time and of cvxpy's canonicalization to it, both measured in
+    the same run (the solver is the floor that no compilation work removes)."""
+    from maglev_lpv.design.pipeline import run_design
+
+    steps: dict[str, Stat] = defaultdict(Stat)
+    layers: dict[str, Stat] = defaultdict(Stat)
+    ratios: dict[str, Stat] = defaultdict(Stat)
+    for _ in range(max(1, repeats)):
+        with Instrument() as ins:
+            dt, d = timed(run_design)
+        steps["run_design"].add(dt)
+        for key, value in d.times.items():
+            steps[key].add(value)
+        for key, value in d.lpv.design.times.items():
+            steps[f"lpv/{key}"].add(value)
+        total = {
+            layer: sum(t.get(layer, 0.0) for t in ins.times.values())
+            for layer in (*LAYERS, "clarabel_internal")
+        }
+        for layer, value in total.items():
+            layers[layer].add(value)
+        ratios["run_design/clarabel"].add(dt / total["clarabel_internal"])
+        ratios["canonicalization/clarabel"].add(
+            total["canonicalization"] / total["clarabel_internal"]
+        )
+    lpv = d.lpv
+    out = {
+        "steps_s": {k: s.to_dict() for k, s in steps.items()},
+        "layer_totals_s": {k: s.median for k, s in layers.items()},
+        "ratios": {k: s.to_dict() for k, s in ratios.items()},
+        "target_s": TARGET_DESIGN_S,
+        "gamma_opt": lpv.design.gamma_opt,
+        "gamma": lpv.design.gamma,
+        "certificate_gamma": lpv.certificate.gamma,
+        "min_pm_deg": lpv.dense.min_pm_deg,
+        "min_gm_db": lpv.dense.min_gm_db,
+    }
+    print(
+        f"    run_design: {steps['run_design'].median:.2f} s, "
+        f"{ratios['run_design/clarabel'].median:.2f}× Clarabel's solve time "
+        f"({layers['clarabel_internal'].median:.2f} s), canonicalization "
+        f"{ratios['canonicalization/clarabel'].median:.2f}× Clarabel; steps "
+        + ", ".join(f"{k} {s.median:.2f} s" for k, s in steps.items() if k != "run_design"),
+        flush=True,
+    )
+    return out
+
+
 def run(
     quick: bool,
     grids: tuple[int, ...] = (5, 10, 20, 40, 80),
@@ -261,4 +312,7 @@ def run(
     out["paper_design"] = paper_design_split(
         rl, grid=paper_grid if paper_grid in grids else max(grids)
     )
+    if paper_grid in grids:  # the whole design step at the paper's settings
+        print("  run_design (paper settings), instrumented …", flush=True)
+        out["run_design"] = run_design_split(rl)
     return out
