@@ -4,7 +4,9 @@ Archive layout:
     SystemStructure.ssd      system "closed_loop": components reference, controller, plant
                              (cosim.interop.SSP_COMPONENTS) with their input/output connectors and
                              units, the four connections, Units, DefaultExperiment (0..stop time;
-                             the communication step in an annotation, SSP 1.0 has no field for it)
+                             the communication step in two annotations, SSP 1.0 has no field for
+                             it: our own, and the Open Simulation Platform's FixedStepAlgorithm
+                             that libcosim reads)
     resources/<Model>.fmu    the three FMUs
     resources/<component>.ssv  the scenario's parameter values [SI] of that component, all in one
                              parameter set named after the scenario (e.g. paper_ramp_nominal)
@@ -34,10 +36,15 @@ NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "mlv": "https://maglev-lpv/ssp-annotations",
+    # libcosim's SSP 1.0 reader matches the literal prefixes ssd:, ssc:, ssv: and osp:
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
 }
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
 STEP_ANNOTATION = "org.maglev-lpv.communication"
+OSP_ANNOTATION = "com.opensimulationplatform"
+"""Annotation type of the OSP's algorithm choice: libcosim takes its fixed step from it (without
+it, libcosimpy's CosimExecution.from_ssp_file(path) with no step size crashes)."""
 BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 
 
@@ -163,13 +170,17 @@ def export_ssp(scenario: Scenario, fmus: Path, out: Path, controller: str | None
     experiment = _el(
         root, "ssd:DefaultExperiment", startTime="0.0", stopTime=repr(scenario.stop_time)
     )
-    annotation = _el(_el(experiment, "ssd:Annotations"), "ssc:Annotation", type=STEP_ANNOTATION)
+    annotations = _el(experiment, "ssd:Annotations")
     _el(
-        annotation,
+        _el(annotations, "ssc:Annotation", type=STEP_ANNOTATION),
         "mlv:FixedStep",
         stepSize=repr(scenario.step),
         description="communication step [s] = controller sample time",
     )
+    # libcosim: <osp:Algorithm><osp:FixedStepAlgorithm baseStepSize=.../></osp:Algorithm>; it keeps
+    # time in integer nanoseconds (the step is truncated to a whole number of them)
+    osp = _el(_el(annotations, "ssc:Annotation", type=OSP_ANNOTATION), "osp:Algorithm")
+    _el(osp, "osp:FixedStepAlgorithm", baseStepSize=repr(scenario.step))
 
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -184,11 +195,22 @@ def export_ssp(scenario: Scenario, fmus: Path, out: Path, controller: str | None
     return out
 
 
+def _ssd(ssp: Path) -> ET.Element:
+    with zipfile.ZipFile(ssp) as zf:
+        return ET.fromstring(zf.read("SystemStructure.ssd"))
+
+
 def ssp_step(ssp: Path) -> float:
     """The communication step [s] stored in the archive's DefaultExperiment annotation."""
-    with zipfile.ZipFile(ssp) as zf:
-        root = ET.fromstring(zf.read("SystemStructure.ssd"))
-    return float(root.find(".//mlv:FixedStep", NS).get("stepSize"))
+    return float(_ssd(ssp).find(".//mlv:FixedStep", NS).get("stepSize"))
+
+
+def osp_base_step(ssp: Path) -> float | None:
+    """The base step [s] of the archive's OSP FixedStepAlgorithm annotation (what libcosim runs
+    with), None without one."""
+    path = f"ssd:DefaultExperiment/ssd:Annotations/ssc:Annotation[@type='{OSP_ANNOTATION}']"
+    algorithm = _ssd(ssp).find(f"{path}/osp:Algorithm/osp:FixedStepAlgorithm", NS)
+    return None if algorithm is None else float(algorithm.get("baseStepSize"))
 
 
 def fmpy_parameter_set(ssp: Path):

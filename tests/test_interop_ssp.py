@@ -13,7 +13,13 @@ from fmpy.ssp.ssd import read_ssd
 from maglev_lpv.cosim.interop import CONNECTIONS, SSP_COMPONENTS, compare, ecos_spec, run_ecos
 from maglev_lpv.cosim.interop import scenario_parameters as loop_parameters
 from maglev_lpv.cosim.scenario import CONTROLLER_FMUS, SCENARIO_DIR
-from maglev_lpv.cosim.ssp import export_ssp, fmpy_parameter_set, fmpy_ssp_trajectory, ssp_step
+from maglev_lpv.cosim.ssp import (
+    export_ssp,
+    fmpy_parameter_set,
+    fmpy_ssp_trajectory,
+    osp_base_step,
+    ssp_step,
+)
 
 from maglev_lpv.cli import main
 from maglev_lpv.errors import FmuError, ParameterError
@@ -78,6 +84,8 @@ def test_archive_layout_schema_connectors_units(ssp, fmus) -> None:
     assert {u.name for u in ssd.units} == {"rad", "rad/s", "N.m"}
     assert next(u for u in ssd.units if u.name == "rad/s").s == -1
     assert ssp_step(ssp) == common.scenario(NAME).step
+    # the OSP algorithm annotation (libcosim's step) passed the schema validation above
+    assert osp_base_step(ssp) == common.scenario(NAME).step
 
 
 def test_parameter_set_holds_the_scenario_values(ssp) -> None:
