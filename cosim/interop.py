@@ -1,4 +1,4 @@
-"""The closed loop in other FMI importers (ecos), in the Jacobi order, and the comparison.
+"""The closed loop in other FMI importers (ecos, libcosim), in the Jacobi order, and the comparison.
 
 Topology (shared by the SSP export, cosim.ssp): three components, named as in SSP_COMPONENTS,
     reference (SlewReference.fmu) ─ θ_ref, θ_final ─▶ controller ─ τ_cmd ─▶ plant (MagLevPlant.fmu)
@@ -19,9 +19,15 @@ Rows of a Jacobi trajectory: row k holds what every importer sees at the communi
 t_k = k·h: θ_ref, θ, ω, τ_dist at t_k, the controller outputs at t_k (τ_cmd, held by the plant on
 [t_k, t_k+1), and ρ, the ρ sampled at t_k−1) and τ_applied = sat(τ_cmd).
 
-The ecos runs happen in a child process
-(`python -m maglev_lpv.cosim.interop SPEC.json OUT.csv`): the pythonfmu FMUs of one process
-share one Python interpreter, and a fresh process keeps the importers apart.
+libcosim (DNV's Open Simulation Platform library, Python `libcosimpy`) has the same fixed-step
+Jacobi algorithm. It keeps time in integer nanoseconds: t_k = k·h exactly (h a whole number of
+nanoseconds), converted to a double for every fmi2DoStep, so the step sizes the FMUs get are
+t_k+1 − t_k in doubles, h within ~1e-13 s at t = 600 s.
+
+The ecos and libcosim runs happen in a child process
+(`python -m maglev_lpv.cosim.interop SPEC.json OUT.csv`, the job's "importer" picks the tool):
+the pythonfmu FMUs of one process share one Python interpreter, and a fresh process keeps the
+importers apart (and a crash of the importer's native code from the caller).
 """
 
 from __future__ import annotations
@@ -78,12 +84,12 @@ def scenario_parameters(scenario: Scenario, controller: str) -> dict[str, dict[s
 
 
 # ---- ecos ---------------------------------------------------------------------------------------
-def ecos_spec(
+def importer_spec(
     scenario: Scenario, controller: str, fmus: Path | None = None, ssp: Path | None = None
 ) -> dict:
-    """Job for the ecos child process: from the FMUs in `fmus` (an ecos structure with the
-    connections and a parameter set built here) or from an SSP archive (its own connections and
-    parameter set, named after the scenario)."""
+    """Job for an importer child process (run_ecos, run_libcosim): from the FMUs in `fmus` (a
+    system with the connections and parameter values built in code) or from an SSP archive (its
+    own connections, parameter set named after the scenario, and, for libcosim, step)."""
     if (fmus is None) == (ssp is None):
         raise ValueError("give exactly one of fmus, ssp")
     spec = {"step": scenario.step, "n_steps": scenario.n_steps, "parameter_set": scenario.name}
@@ -98,6 +104,10 @@ def ecos_spec(
         for name, value in p.items()
     }
     return {**spec, "models": models, "connections": CONNECTIONS, "parameters": values}
+
+
+ecos_spec = importer_spec
+"""The job of run_ecos (the same job as for run_libcosim)."""
 
 
 def _ecos_child(spec: dict, out: Path) -> None:
@@ -128,11 +138,11 @@ def _ecos_child(spec: dict, out: Path) -> None:
     Trajectory(*rows.T.copy()).write_csv(out)
 
 
-def run_ecos(spec: dict, timeout: float = 600.0) -> Trajectory:
-    """Run an ecos_spec job with ecospy in a child Python process; the Jacobi trajectory."""
-    with tempfile.TemporaryDirectory(prefix="maglev_ecos_") as tmp:
-        job, out = Path(tmp) / "spec.json", Path(tmp) / "ecos.csv"
-        job.write_text(json.dumps(spec))
+def _run_child(spec: dict, importer: str, timeout: float) -> Trajectory:
+    """Run an importer_spec job with `importer` in a child Python process."""
+    with tempfile.TemporaryDirectory(prefix=f"maglev_{importer}_") as tmp:
+        job, out = Path(tmp) / "spec.json", Path(tmp) / f"{importer}.csv"
+        job.write_text(json.dumps({**spec, "importer": importer}))
         run = subprocess.run(
             [sys.executable, "-m", __name__, str(job), str(out)],
             capture_output=True,
@@ -140,8 +150,131 @@ def run_ecos(spec: dict, timeout: float = 600.0) -> Trajectory:
             timeout=timeout,
         )
         if run.returncode != 0 or not out.is_file():
-            raise RuntimeError(f"ecos child failed ({run.returncode}):\n{run.stderr[-3000:]}")
+            how = f"signal {-run.returncode}" if run.returncode < 0 else run.returncode
+            raise RuntimeError(f"{importer} child failed ({how}):\n{run.stderr[-3000:]}")
         return Trajectory.read_csv(out)
+
+
+def run_ecos(spec: dict, timeout: float = 600.0) -> Trajectory:
+    """Run an importer_spec job with ecospy in a child Python process; the Jacobi trajectory."""
+    return _run_child(spec, "ecos", timeout)
+
+
+# ---- libcosim -----------------------------------------------------------------------------------
+NS_PER_S = 1_000_000_000
+"""libcosim keeps time points and steps in integer nanoseconds."""
+
+
+def to_nanoseconds(seconds: float) -> int:
+    """`seconds` as libcosim's integer nanoseconds; refuses a value that is not a whole number of
+    them (libcosim would truncate it, and its time grid would drift from k·h)."""
+    ns = round(seconds * NS_PER_S)
+    if ns <= 0 or ns / NS_PER_S != seconds:
+        raise ValueError(f"{seconds!r} s is not a positive whole number of nanoseconds")
+    return ns
+
+
+LIBCOSIM_ONE_SAMPLE_LATE = ("tau_cmd", "tau_applied")
+"""Signals that libcosim's observers show one communication point late. libcosim samples every
+FMU right after its fmi2DoStep, before the connections pass the new outputs on: at t_k the
+plant's input τ_cmd still holds the torque of [t_k−1, t_k), and its direct-feedthrough output
+τ_applied = sat(τ_cmd) was computed from that input. The Jacobi row k (τ_cmd held on
+[t_k, t_k+1)) is libcosim's sample k+1 of these two; the other signals are outputs computed in
+the step to t_k, sample k."""
+
+
+def _libcosim_samples(observer, slave: int, reference: int, n: int) -> tuple[list, list]:
+    """(time points [ns], values) of a real variable at steps 0..n from a time-series observer.
+
+    libcosimpy 0.0.6 trims the samples it returns by the number of step numbers equal to 0,
+    which drops the last sample of a request that starts at step 0: step 0 is therefore read
+    on its own, steps 1..n in a second request, and the step numbers are checked.
+    """
+    t0, s0, v0 = (x[:1] for x in observer.time_series_real_samples(slave, reference, 0, 2))
+    t, s, v = observer.time_series_real_samples(slave, reference, 1, n)
+    if [*s0, *s] != list(range(n + 1)):
+        raise RuntimeError(f"libcosim recorded steps {s0 + s[:3]}...{s[-3:]}, not 0..{n}")
+    return [*t0, *t], [*v0, *v]
+
+
+def _libcosim_child(spec: dict, out: Path) -> None:
+    """Run an importer_spec job with libcosim in this process, write the Jacobi trajectory
+    (rows t = 0 after initialization .. n·h, on libcosim's time grid) to `out` (CSV). One step
+    more is taken for the torques held on the last row (LIBCOSIM_ONE_SAMPLE_LATE).
+
+    From an SSP: CosimExecution.from_ssp_file(path) without a step, i.e. libcosim's own fixed
+    step from the archive's OSP annotation (and its first parameter set, the scenario's). From
+    the FMUs: the system is built here (slaves, connections, initial values of the parameters).
+    """
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    log_output_level(CosimLogLevel.WARNING)  # its debug log would fill stdout
+    n = spec["n_steps"]
+    slaves = []  # the local slaves stay referenced while the execution runs
+    if "ssp" in spec:
+        from .ssp import osp_base_step
+
+        if osp_base_step(Path(spec["ssp"])) is None:  # libcosimpy 0.0.6 would segfault
+            raise RuntimeError(f"{spec['ssp']} has no OSP FixedStepAlgorithm annotation")
+        execution = CosimExecution.from_ssp_file(spec["ssp"])
+    else:
+        execution = CosimExecution.from_step_size(to_nanoseconds(spec["step"]))
+        for name, path in spec["models"].items():
+            slaves.append(CosimLocalSlave(fmu_path=path, instance_name=name))
+            execution.add_local_slave(slaves[-1])
+    index = {s.name.decode(): s.index for s in execution.slave_infos()}
+    variables = {
+        c: {v.name.decode(): v for v in execution.slave_variables(i)} for c, i in index.items()
+    }
+    if "ssp" not in spec:
+        for src, out_var, sink, in_var in spec["connections"]:
+            code = execution.connect_real_variables(
+                index[src],
+                variables[src][out_var].reference,
+                index[sink],
+                variables[sink][in_var].reference,
+            )
+            if code != 0:
+                raise RuntimeError(f"libcosim cannot connect {src}.{out_var} -> {sink}.{in_var}")
+        setters = {
+            CosimVariableType.REAL: execution.real_initial_value,
+            CosimVariableType.INTEGER: execution.integer_initial_value,
+            CosimVariableType.BOOLEAN: execution.boolean_initial_value,
+        }
+        for key, value in spec["parameters"].items():
+            c, name = key.split("::")
+            v = variables[c][name]
+            if not setters[CosimVariableType(v.type)](index[c], v.reference, value):
+                raise RuntimeError(f"libcosim cannot set {c}.{name} = {value!r}")
+    observer = CosimObserver.create_time_series()
+    execution.add_observer(observer)
+    ids = [(index[c], variables[c][v].reference) for c, v in SIGNALS.values()]
+    for slave, reference in ids:
+        observer.start_time_series(slave, reference, CosimVariableType.REAL)
+    if not execution.step(n + 1):
+        from libcosimpy._internal import get_last_error_message
+
+        raise RuntimeError(f"libcosim step failed: {get_last_error_message()}")
+    samples = [_libcosim_samples(observer, s, r, n + 1) for s, r in ids]
+    if len({tuple(t) for t, _ in samples}) != 1:
+        raise RuntimeError("libcosim recorded the signals at different time points")
+    time = np.array(samples[0][0][: n + 1], dtype=np.int64) / NS_PER_S  # as libcosim converts
+    columns = [
+        np.array(v[1:] if name in LIBCOSIM_ONE_SAMPLE_LATE else v[:-1], dtype=float)
+        for name, (_, v) in zip(SIGNALS, samples, strict=True)
+    ]
+    Trajectory(time, *columns).write_csv(out)
+    del execution, slaves
+
+
+def run_libcosim(spec: dict, timeout: float = 600.0) -> Trajectory:
+    """Run an importer_spec job with libcosimpy in a child Python process; the Jacobi
+    trajectory, rows k = 0..N on libcosim's time grid (k·h from integer nanoseconds)."""
+    return _run_child(spec, "libcosim", timeout)
 
 
 # ---- the ecos command line (a non-Python host, docs/scripting.md) -------------------------------
@@ -203,7 +336,9 @@ def _main(argv: list[str]) -> int:
     if len(argv) != 2:
         print(f"usage: python -m {__spec__.name} SPEC.json OUT.csv", file=sys.stderr)
         return 2
-    _ecos_child(json.loads(Path(argv[0]).read_text()), Path(argv[1]))
+    spec = json.loads(Path(argv[0]).read_text())
+    child = {"ecos": _ecos_child, "libcosim": _libcosim_child}[spec.get("importer", "ecos")]
+    child(spec, Path(argv[1]))
     return 0
 
 
