@@ -168,11 +168,32 @@ REL_TOL = 1e-9
 same FMU code on the same doubles; the only difference is the communication time: ecos passes
 t_k+1 = t_k + h (accumulated, ~1e-12 s off after 6000 steps), the fmpy runs k·h. One step of
 timing difference (Gauss-Seidel vs Jacobi) is ~1e-3 of the range."""
+LIBCOSIM_REL_TOL = 1e-11
+"""Allowed |libcosim − fmpy Jacobi| relative to the reference signal's range: round-off only.
+libcosim keeps time in integer nanoseconds and hands the FMUs t_k = k·h converted to a double
+and the step t_k+1 − t_k of those doubles: h off by up to one ulp of t (1.1e-13 s at 600 s,
+~1e-12 of h) on every step; the deviations this makes are ≤ 1e-12 of the range (largest for
+τ_applied, 9e-13 on the nominal ramp), and the limit leaves a factor 10. A real difference is
+far larger: one step of timing (Gauss-Seidel vs Jacobi, or a signal recorded one communication
+point off) is ~1e-3 of the range."""
 ECOS_CSV_RESOLUTION = 5e-7
 """Half a unit of the 6th decimal: the ecos command line prints values with std::to_string."""
 
 
 needs_ecos = pytest.mark.skipif(not ecos_available(), reason="ecospy or libtbb12 missing")
+
+
+def libcosim_available() -> bool:
+    try:
+        import libcosimpy.CosimExecution  # noqa: F401  (loads the bundled libcosimc.so)
+    except (ImportError, OSError):
+        return False
+    return True
+
+
+needs_libcosim = pytest.mark.skipif(
+    not libcosim_available(), reason="libcosimpy cannot be imported (pip install libcosimpy)"
+)
 
 
 @functools.cache
@@ -194,21 +215,25 @@ def rows(traj: Trajectory, start: int, stop: int | None = None) -> Trajectory:
     return Trajectory(*traj.as_array()[start:stop].T.copy())
 
 
-def limit(reference: Trajectory, name: str, extra: float = 0.0) -> float:
-    """Allowed deviation of signal `name` [SI]: REL_TOL of its range (plus `extra`)."""
+def limit(reference: Trajectory, name: str, extra: float = 0.0, rel_tol: float = REL_TOL) -> float:
+    """Allowed deviation of signal `name` [SI]: rel_tol of its range (plus `extra`)."""
     y = getattr(reference, name)
-    return REL_TOL * float(np.ptp(y)) + extra
+    return rel_tol * float(np.ptp(y)) + extra
 
 
 def assert_agree(
-    agreement: dict[str, SignalAgreement], reference: Trajectory, resolution: float = 0.0
+    agreement: dict[str, SignalAgreement],
+    reference: Trajectory,
+    resolution: float = 0.0,
+    rel_tol: float = REL_TOL,
 ) -> None:
-    """Every deviation within `limit` (+ `resolution`, the rounding of a printed result) and no
-    sample outside fmpy's epsilon band, for the signals whose band (±10 % of the range) is wider
-    than the rounding (else rounding alone puts samples outside it)."""
+    """Every deviation within `limit` (rel_tol of the range + `resolution`, the rounding of a
+    printed result) and no sample outside fmpy's epsilon band, for the signals whose band
+    (±10 % of the range) is wider than the rounding (else rounding alone puts samples outside
+    it)."""
     assert set(agreement) == set(SIGNALS)
     for name, a in agreement.items():
-        allowed = limit(reference, name, resolution)
+        allowed = limit(reference, name, resolution, rel_tol)
         assert a.max_abs <= allowed, f"{name}: max |Δ| = {a.max_abs:.3g} > {allowed:.3g}"
         if 0.1 * np.ptp(getattr(reference, name)) > 2 * resolution:
             assert a.outliers == 0.0, f"{name}: {a.outliers:.1%} outside the epsilon band"
