@@ -86,6 +86,8 @@ def test_every_page_names_its_blocks() -> None:
         "fmpy-ssp",
         "ecospy",
         "ecos-cli",
+        "libcosimpy",
+        "libcosim-runner",
         "export-crosscheck",
         "crosscheck-validate",
     }
@@ -115,6 +117,24 @@ def test_ecospy_block(fmus, ssp, workspace) -> None:
     k = round(t / 0.1)
     assert k == 5999  # the documented early stop
     assert theta == pytest.approx(reference.theta[k], abs=common.limit(reference, "theta"))
+
+
+@pytest.mark.slow
+@common.needs_libcosim
+def test_libcosimpy_block(fmus, ssp, workspace) -> None:
+    """from_ssp_file without a step size (the OSP annotation's) runs to the stop time."""
+    t, theta = map(float, run_block("libcosimpy", workspace).split()[-2:])
+    reference = common.jacobi(fmus, "paper_ramp_nominal", "lpv")
+    assert t == 600.0
+    allowed = common.limit(reference, "theta", rel_tol=common.LIBCOSIM_REL_TOL)
+    assert theta == pytest.approx(reference.theta[-1], abs=allowed)
+
+
+@pytest.mark.slow
+@common.needs_libcosim
+def test_libcosim_runner_block(workspace, ssp) -> None:
+    n, t, diff = run_block("libcosim-runner", workspace).split()[-3:]
+    assert (int(n), float(t), float(diff)) == (6001, 600.0, 0.0)
 
 
 @pytest.mark.slow
