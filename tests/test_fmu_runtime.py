@@ -235,7 +235,8 @@ def test_misuse_is_logged_never_raised_into_the_host(fmus: dict[str, Path], open
     f.fmu.setFMUstate(garbage)
     f.fmu.freeFMUstate(garbage)
     errors = " | ".join(f.errors())
-    assert "get_real failed" in errors and "cannot set output 'tau_cmd'" in errors
+    assert "getReal: value reference 999 is unknown" in errors
+    assert "cannot set output 'tau_cmd'" in errors
     assert "not a state of this FMU" in errors
     assert f.step(0.0, H) == 0 and math.isfinite(f.get("tau_cmd"))
 

@@ -7,6 +7,12 @@ What it adds to pythonfmu 0.7:
 - no Python exception ever reaches pythonfmu (pythonfmu_fixes.guarded): problems are logged through
   the FMI logger (status error) and do_step returns False, which pythonfmu reports as
   fmi2Discard. fmi2Reset creates a fresh Python instance.
+- the FMI 2.0 co-simulation state machine (instantiated → initialization mode → stepping →
+  terminated): a call that is illegal in the current phase, a doStep whose communication point
+  is not the FMU's own time (restoring an FMU state sets that time), setting an output, a
+  fixed parameter after initialization or anything after terminate, and an invalid value
+  reference are refused with a logged reason (status fmi2Error). pythonfmu 0.7 cannot return
+  fmi2Error (see pythonfmu_fixes): doStep returns fmi2Discard, the other calls fmi2OK.
 """
 
 from __future__ import annotations
@@ -27,13 +33,25 @@ from pythonfmu import (
     Fmi2Variability,
     Integer,
     Real,
+    String,
 )
 from pythonfmu import __version__ as PYTHONFMU_VERSION
 from pythonfmu.enums import Fmi2Status
 
 from .model_description import complete_model_description
+from .pythonfmu_fixes import drop_repeated_resources_path
 from .pythonfmu_fixes import guarded as _guarded
 from .variables import PARAMETERS_FILE, Var
+
+INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED = (
+    "instantiated",
+    "initialization mode",
+    "step mode",
+    "terminated",
+)
+TIME_TOLERANCE = 1e-9
+"""Relative tolerance of the doStep communication point against the FMU's own time (the time
+the FMU computed, t + h, and the master's next t, e.g. (k+1)·h, differ by rounding)."""
 
 
 class SlaveBase(Fmi2Slave):
@@ -50,6 +68,7 @@ class SlaveBase(Fmi2Slave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
+        drop_repeated_resources_path(self.resources)
         self._spec = {v.name: v for v in self.variables}
         defaults = self._read_resource_json(PARAMETERS_FILE, missing_ok=True) or {}
         for v in self.variables:
@@ -62,6 +81,7 @@ class SlaveBase(Fmi2Slave):
         self._start_time = 0.0
         self._time = 0.0
         self._initialized = False
+        self._phase = INSTANTIATED
         self._setup()
         self._initialize()
 
@@ -99,7 +119,9 @@ class SlaveBase(Fmi2Slave):
 
     def _set_value(self, name: str, value: float | bool | int) -> None:
         v = self._spec[name]
-        if v.causality == "output":
+        if self._phase == TERMINATED:
+            self.log_error(f"cannot set {name!r} after terminate: ignored")
+        elif v.causality == "output":
             self.log_error(f"cannot set output {name!r}: ignored")
         elif self._initialized and v.fmi_variability == "fixed":
             self.log_error(f"cannot set fixed parameter {name!r} after initialization: ignored")
@@ -131,19 +153,36 @@ class SlaveBase(Fmi2Slave):
         """Log `msg` with status fmi2Error (category logStatusError)."""
         self.log(f"{self.instance_name}: {msg}", Fmi2Status.error)
 
+    def _refuse(self, call: str, *allowed: str) -> bool:
+        """Log and return True if `call` is illegal in the current phase (allowed: phases)."""
+        if self._phase in allowed:
+            return False
+        self.log_error(f"{call} is illegal in {self._phase}: refused")
+        return True
+
     # ---- FMI lifecycle ---------------------------------------------------------------------
     @_guarded(lambda *a: None)
     def setup_experiment(
         self, start_time: float, stop_time: float | None = None, tolerance: float | None = None
     ) -> None:
+        if self._refuse("setupExperiment", INSTANTIATED):
+            return
+        if not math.isfinite(start_time):
+            self.log_error(f"setupExperiment: start time {start_time!r} s is not finite: ignored")
+            return
         self._start_time = self._time = float(start_time)
 
     @_guarded(lambda *a: None)
     def enter_initialization_mode(self) -> None:
+        if self._refuse("enterInitializationMode", INSTANTIATED):
+            return
         self._initialized = False
+        self._phase = INITIALIZATION
 
     @_guarded(lambda *a: None)
     def exit_initialization_mode(self) -> None:
+        if self._refuse("exitInitializationMode", INITIALIZATION):
+            return
         problems = self._problems()
         if problems:
             self.log_error(
@@ -152,14 +191,22 @@ class SlaveBase(Fmi2Slave):
         self._time = self._start_time
         self._initialize()
         self._initialized = True
+        self._phase = STEPPING
 
     @_guarded(lambda *a: False)
     def do_step(self, current_time: float, step_size: float) -> bool:
+        if self._refuse("doStep", STEPPING):
+            return False
         problems = []
         if not (math.isfinite(step_size) and step_size > 0):
             problems.append(f"communication step size {step_size!r} s must be finite and > 0")
         if not math.isfinite(current_time):
             problems.append(f"current time {current_time!r} s is not finite")
+        elif abs(current_time - self._time) > TIME_TOLERANCE * max(1.0, abs(self._time)):
+            problems.append(
+                f"communication point {current_time!r} s is not the FMU's time {self._time!r} s "
+                "(only setFMUstate moves the time)"
+            )
         problems += self._problems()
         if problems:
             self.log_error(
@@ -167,49 +214,70 @@ class SlaveBase(Fmi2Slave):
                 + "; ".join(problems)
             )
             return False
-        if not self._initialized:
-            self._initialize()
-            self._initialized = True
         self._step(current_time, step_size)
         self._time = current_time + step_size
         return True
 
     @_guarded(lambda *a: None)
     def terminate(self) -> None:
-        pass
+        if not self._refuse("terminate", STEPPING):
+            self._phase = TERMINATED
 
     # ---- guarded get/set (a Python exception would be fatal for the host) -------------------
+    def _checked(self, call: str, vrs: list[int], kind: type) -> list[Any]:
+        """The variables of `vrs`, None (and a logged reason) for each invalid value reference
+        (unknown, or not of type `kind`)."""
+        found = []
+        for vr in vrs:
+            var = self.vars.get(vr)
+            if not isinstance(var, kind):
+                what = "unknown" if var is None else f"not a {kind.__name__} ({var.name!r})"
+                self.log_error(f"{call}: value reference {vr} is {what}: refused")
+                var = None
+            found.append(var)
+        return found
+
+    def _get(self, call: str, vrs: list[int], kind: type, convert: type, bad: Any) -> list[Any]:
+        return [
+            bad if var is None else convert(var.getter()) for var in self._checked(call, vrs, kind)
+        ]
+
+    def _set(self, call: str, vrs: list[int], values: list[Any], kind: type) -> None:
+        for var, value in zip(self._checked(call, vrs, kind), values, strict=False):
+            if var is not None:
+                var.setter(value)
+
     @_guarded(lambda vrs: [math.nan] * len(vrs))
     def get_real(self, vrs: list[int]) -> list[float]:
-        return super().get_real(vrs)
+        return self._get("getReal", vrs, Real, float, math.nan)
 
     @_guarded(lambda vrs: [0] * len(vrs))
     def get_integer(self, vrs: list[int]) -> list[int]:
-        return super().get_integer(vrs)
+        return self._get("getInteger", vrs, Integer, int, 0)
 
     @_guarded(lambda vrs: [False] * len(vrs))
     def get_boolean(self, vrs: list[int]) -> list[bool]:
-        return super().get_boolean(vrs)
+        return self._get("getBoolean", vrs, Boolean, bool, False)
 
     @_guarded(lambda vrs: [""] * len(vrs))
     def get_string(self, vrs: list[int]) -> list[str]:
-        return super().get_string(vrs)
+        return self._get("getString", vrs, String, str, "")
 
     @_guarded(lambda *a: None)
     def set_real(self, vrs: list[int], values: list[float]) -> None:
-        super().set_real(vrs, values)
+        self._set("setReal", vrs, values, Real)
 
     @_guarded(lambda *a: None)
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
-        super().set_integer(vrs, values)
+        self._set("setInteger", vrs, values, Integer)
 
     @_guarded(lambda *a: None)
     def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
-        super().set_boolean(vrs, values)
+        self._set("setBoolean", vrs, values, Boolean)
 
     @_guarded(lambda *a: None)
     def set_string(self, vrs: list[int], values: list[str]) -> None:
-        super().set_string(vrs, values)
+        self._set("setString", vrs, values, String)
 
     # ---- FMU state -------------------------------------------------------------------------
     @_guarded(lambda *a: {})
@@ -222,6 +290,7 @@ class SlaveBase(Fmi2Slave):
             "start_time": self._start_time,
             "time": self._time,
             "initialized": self._initialized,
+            "phase": self._phase,
             "internal": self._internal_state(),
         }
 
@@ -244,6 +313,10 @@ class SlaveBase(Fmi2Slave):
         self._start_time = float(state["start_time"])
         self._time = float(state["time"])
         self._initialized = bool(state["initialized"])
+        phase = state.get("phase", STEPPING if self._initialized else INSTANTIATED)
+        if phase not in (INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED):
+            raise ValueError(f"phase {phase!r}")
+        self._phase = phase
         self._restore_internal_state(state["internal"])
 
     @staticmethod

@@ -1,9 +1,20 @@
 """Work-arounds for pythonfmu 0.7, measured on its binaries (each function says what it fixes).
 
 - pin_module: the slave script's globals are freed by the C wrapper (reference-count bug);
+- drop_repeated_resources_path: every fmi2Instantiate inserts the resources folder into sys.path
+  again (one more entry and a leaked string per instance);
+- FIND_CLASS_KEY: the C wrapper leaks every class its re-execution of the script binds (~5 KB per
+  fmi2Instantiate);
 - release_pythonfmu_state: the process exit writes into freed memory (heap corruption, SIGABRT);
 - guarded: a Python exception inside an FMI call becomes fmi2Fatal and the C wrapper frees the
   instance (later calls crash the host), so every entry point logs and returns a safe value.
+
+What pythonfmu 0.7 cannot do (its C wrapper, PySlaveInstance.cpp / fmi2.cpp): return fmi2Error.
+Every Python exception is rethrown as pythonfmu::fatal_error (fmi2Fatal, after the wrapper has
+released the instance's Python objects); a Python method that returns normally gives fmi2OK, and
+do_step's return value only chooses between fmi2OK and fmi2Discard. An illegal call therefore
+logs its reason with status fmi2Error and returns fmi2OK (get/set/lifecycle) or fmi2Discard
+(doStep), the closest safe statuses.
 """
 
 from __future__ import annotations
@@ -17,7 +28,39 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-_PINNED: list[dict] = []  # see pin_module
+FIND_CLASS_KEY = ""
+"""Module attribute under which a slave script publishes its slave class (see the builder's
+SCRIPT_TEMPLATE). pythonfmu 0.7's findClass re-executes the script once per fmi2Instantiate with
+an empty dict as locals, then for every class the re-execution bound there leaks the list of its
+MRO and two strings per MRO entry - and the list keeps the class alive, so a class statement in
+the re-execution leaks a whole new class (measured: ~5 KB per instantiate/free cycle). The class
+name it looks up in the module is the one of the deepest Fmi2Slave subclass in those locals, or
+"" when there is none. The script binds no class in the re-execution and publishes its class as
+module attribute "": findClass then finds it without leaking anything."""
+
+_incref = ctypes.pythonapi.Py_IncRef
+_incref.argtypes, _incref.restype = [ctypes.py_object], None
+_decref = ctypes.pythonapi.Py_DecRef
+_decref.argtypes, _decref.restype = [ctypes.py_object], None
+
+
+def drop_repeated_resources_path(resources: str | None) -> None:
+    """Undo the second and later sys.path entries pythonfmu 0.7 adds for one resources folder.
+
+    The C wrapper's constructor (once per fmi2Instantiate, not for fmi2Reset) does
+    `PyList_Insert(sys.path, 0, PyUnicode_FromString(resources))` and never releases the new
+    string: sys.path grows by one entry and one leaked string per instance (~90 bytes, and every
+    later import scans the longer path). Called from the slave's __init__, which that constructor
+    runs right after the insert: if sys.path[0] is the resources folder and the folder is also
+    further down, sys.path[0] is this instantiation's copy - remove it and, if the reference
+    count shows exactly the wrapper's leaked reference besides ours, release that too.
+    """
+    if not resources or not sys.path or sys.path[0] != resources or resources not in sys.path[1:]:
+        return
+    entry = sys.path.pop(0)
+    # references: the wrapper's leaked one, `entry`, getrefcount's argument
+    if sys.getrefcount(entry) == 3:
+        _decref(entry)
 
 
 def pin_module(namespace: dict) -> None:
@@ -28,9 +71,9 @@ def pin_module(namespace: dict) -> None:
     __dict__, a borrowed reference. The dict is freed while the module still uses it: the
     second instance of an FMU in one process fails ("module has no attribute ...") or crashes.
     Called at top level, this runs both at import and in the re-execution, so every
-    instantiation adds the one reference it takes away.
+    instantiation adds the one reference it takes away (Py_IncRef: no memory per call).
     """
-    _PINNED.append(namespace)
+    _incref(namespace)
 
 
 class _DlPhdrInfo(ctypes.Structure):

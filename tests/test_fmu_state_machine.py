@@ -1,0 +1,168 @@
+"""The FMI 2.0 co-simulation state machine of the runtime, invalid value references and the
+memory of repeated instantiate/free cycles.
+
+pythonfmu 0.7 cannot make an FMI call return fmi2Error (every Python exception becomes
+fmi2Fatal, see the runtime's pythonfmu_fixes): an illegal doStep returns fmi2Discard, the other
+illegal calls fmi2OK; each logs its reason with status fmi2Error (Fmu.errors()).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from support import Fmu
+
+H = 0.1
+DISCARD = 2
+
+
+@pytest.fixture(scope="module")
+def fmus(built) -> dict[str, Path]:
+    return built.paths
+
+
+def test_do_step_outside_step_mode_is_refused(fmus, open_fmu) -> None:
+    f: Fmu = open_fmu(fmus["MagLevPlant"], "early")
+    assert f.step(0.0, H) == DISCARD  # before initialization
+    f.fmu.setupExperiment(startTime=0.0)
+    f.fmu.enterInitializationMode()
+    assert f.step(0.0, H) == DISCARD  # in initialization mode
+    f.fmu.exitInitializationMode()
+    assert f.step(0.0, H) == 0
+    f.fmu.terminate()
+    assert f.step(H, H) == DISCARD  # after terminate
+    errors = " | ".join(f.errors())
+    for phase in ("instantiated", "initialization mode", "terminated"):
+        assert f"doStep is illegal in {phase}: refused" in errors
+
+
+def test_lifecycle_calls_out_of_order_are_refused(fmus, open_fmu) -> None:
+    f: Fmu = open_fmu(fmus["SlewReference"], "order")
+    f.fmu.exitInitializationMode()  # before enter
+    f.init()
+    f.fmu.setupExperiment(startTime=5.0)  # after initialization: must not move the time
+    f.fmu.enterInitializationMode()
+    assert f.step(0.0, H) == 0
+    errors = " | ".join(f.errors())
+    assert "exitInitializationMode is illegal in instantiated" in errors
+    assert "setupExperiment is illegal in step mode" in errors
+    assert "enterInitializationMode is illegal in step mode" in errors
+
+
+@pytest.mark.parametrize("name", ["SlewReference", "MagLevPlant", "LpvController"])
+def test_communication_point_must_be_the_fmus_time(fmus, open_fmu, name: str) -> None:
+    f: Fmu = open_fmu(fmus[name], "time").init()
+    assert f.step(0.0, H) == 0 and f.step(H, H) == 0
+    out = next(v for v in f.vars.values() if v.causality == "output")
+    before = f.get(out.name)
+    assert f.step(0.0, H) == DISCARD  # backwards
+    assert f.step(5.0, H) == DISCARD  # forwards, skipping time
+    assert f.get(out.name) == before  # nothing advanced
+    assert any("is not the FMU's time 0.2 s" in m for m in f.errors())
+    assert f.step(2 * H, H) == 0  # the master's k·h (rounding differs from 0.1 + 0.1)
+
+
+def test_set_fmu_state_moves_the_time(fmus, open_fmu) -> None:
+    f: Fmu = open_fmu(fmus["SlewReference"], "state").init(t0=30.0)
+    state = f.fmu.getFMUstate()
+    for k in range(3):
+        assert f.step(30.0 + k * H, H) == 0
+    theta = f.get("theta_ref")
+    f.fmu.setFMUstate(state)  # back to t = 30 s: a doStep from there is legal again
+    assert f.step(30.0 + 3 * H, H) == DISCARD
+    for k in range(3):
+        assert f.step(30.0 + k * H, H) == 0
+    assert f.get("theta_ref") == theta
+    f.fmu.freeFMUstate(state)
+
+
+def test_set_output_fixed_parameter_and_after_terminate_are_refused(fmus, open_fmu) -> None:
+    f: Fmu = open_fmu(fmus["MagLevPlant"], "set").init(theta0=0.1)
+    f.set(theta=0.5)  # an output
+    f.set(J=1.0)  # a fixed parameter after initialization
+    assert f.get("theta") == 0.1 and f.get("J") != 1.0
+    assert f.step(0.0, H) == 0
+    f.fmu.terminate()
+    f.set(tau_cmd=1e-6)  # an input, after terminate
+    assert f.get("tau_cmd") == 0.0
+    errors = " | ".join(f.errors())
+    assert "cannot set output 'theta'" in errors
+    assert "cannot set fixed parameter 'J' after initialization" in errors
+    assert "cannot set 'tau_cmd' after terminate" in errors
+
+
+def test_invalid_value_reference_spoils_only_its_own_value(fmus, open_fmu) -> None:
+    f: Fmu = open_fmu(fmus["MagLevPlant"], "vr").init(theta0=0.1)
+    theta, omega = f.vars["theta"].valueReference, f.vars["omega"].valueReference
+    values = f.fmu.getReal([theta, 999, omega])
+    assert values[0] == 0.1 and math.isnan(values[1]) and values[2] == f.get("omega")
+    f.fmu.setReal([999, f.vars["tau_cmd"].valueReference], [1.0, 2e-6])
+    assert f.get("tau_cmd") == 2e-6  # the valid one is set
+    errors = " | ".join(f.errors())
+    assert "getReal: value reference 999 is unknown: refused" in errors
+    assert "setReal: value reference 999 is unknown: refused" in errors
+    assert np.isfinite(f.get("theta"))
+    # (opened last: fmpy's logger proxy sends every FMU's messages to the newest logger)
+    ref: Fmu = open_fmu(fmus["SlewReference"], "vr_bool").init()
+    step = ref.vars["step"].valueReference  # a Boolean
+    assert math.isnan(ref.fmu.getReal([step])[0])
+    assert any(f"getReal: value reference {step} is not a Real ('step')" in m for m in ref.errors())
+
+
+LEAK_CHILD = r"""
+import ctypes, gc, json, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+
+libc = ctypes.CDLL(None)
+
+
+def rss():
+    gc.collect()
+    libc.malloc_trim(0)
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096
+
+
+out = {}
+for path in json.loads(sys.argv[1]):  # one FMU per process (see the test)
+    md = read_model_description(path)
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="leak")
+    for _ in range(300):  # warm-up: allocator pools, caches
+        fmu.instantiate()
+        fmu.freeInstance()
+    before, n = rss(), int(sys.argv[2])
+    for _ in range(n):
+        fmu.instantiate()
+        fmu.freeInstance()
+    out[path] = {"bytes_per_cycle": (rss() - before) / n, "sys_path": len(sys.path)}
+print(json.dumps(out))
+"""
+CYCLES = 5000
+ALLOWED_BYTES_PER_CYCLE = 1024
+"""Measured: 5.2 KB per cycle before the FIND_CLASS_KEY / resources-path fixes, 0.1-0.3 KB
+after (below the Python level: tracemalloc's growth falls towards 0 with more cycles)."""
+
+
+@pytest.mark.slow
+def test_instantiate_free_cycles_do_not_grow_the_process(fmus) -> None:
+    # one FMU per child: dropping the first FMU2Slave of a process and loading a second FMU
+    # in this bare pattern (no terminate, no freeLibrary) crashes already without this change
+    for model in ("SlewReference", "MagLevPlant"):
+        proc = subprocess.run(
+            [sys.executable, "-c", LEAK_CHILD, json.dumps([str(fmus[model])]), str(CYCLES)],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert proc.returncode == 0, proc.stderr
+        (r,) = json.loads(proc.stdout).values()
+        assert r["bytes_per_cycle"] < ALLOWED_BYTES_PER_CYCLE, (model, r)
+        assert r["sys_path"] < 20, (model, r)  # one resources entry per FMU, not per instance
