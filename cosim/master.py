@@ -26,13 +26,23 @@ from __future__ import annotations
 
 import json
 import shutil
+from collections import deque
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from fmpy import extract, read_model_description
+from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2True, fmi2ValueReference
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2Real,
+    fmi2True,
+    fmi2ValueReference,
+)
 
 from ..errors import FmuError
 from ..interface import (
@@ -50,6 +60,10 @@ from .scenario import Scenario
 from .trajectory import COLUMNS, Trajectory
 
 ORDERS = ("gauss-seidel", "jacobi")
+FMI2_WARNING = 1
+"""Lowest status of an FMU log message the master keeps (fmi2Warning; fmi2OK messages dropped)."""
+KEPT_MESSAGES = 20
+"""Log messages kept per instance (the newest): what a failure report quotes."""
 
 
 def parameter_starts(path: Path) -> dict[str, float | bool]:
@@ -65,6 +79,9 @@ class Slave:
     """One co-simulation FMU instance with its real inputs and outputs resolved to value references.
 
     `inputs`/`outputs`: variable names, in the order of the `u`/`y` ctypes arrays.
+    Logging is on: the FMU's messages of status fmi2Warning or worse reach the master's own
+    logger callback (no fmpy logger proxy), which keeps the newest KEPT_MESSAGES in `messages`;
+    a failing call's FmuError quotes them.
     """
 
     def __init__(self, path: Path, inputs: Sequence[str], outputs: Sequence[str]) -> None:
@@ -90,12 +107,29 @@ class Slave:
             modelIdentifier=self.description.coSimulation.modelIdentifier,
             instanceName=self.name,
         )
-        # Logging off: with pythonfmu 0.7 FMUs, fmpy's logger proxy segfaulted the host process
-        # intermittently on the error path (a J = -1 plant failing in exitInitializationMode,
-        # in a long test session). A failing FMU is still reported by its FMI status below,
-        # naming the FMU and the time; hosts that want the FMU's messages can turn logging on.
-        self.fmu.instantiate(loggingOn=False)
+        self.messages: deque[str] = deque(maxlen=KEPT_MESSAGES)
+        # the callbacks must live as long as the instance (the FMU keeps a pointer to them)
+        self._logger = fmi2CallbackLoggerTYPE(self._log)
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = self._logger
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
         self._fresh = True
+
+    def _log(self, env: object, name: bytes, status: int, category: bytes, message: bytes) -> None:
+        """fmi2CallbackLogger: keep messages of status >= fmi2Warning. The FMU passes the
+        message as a printf format without arguments ('%' escaped as '%%'): no formatting here,
+        the escape is undone."""
+        if status >= FMI2_WARNING and message:
+            self.messages.append(message.decode("utf-8", "replace").replace("%%", "%"))
+
+    def failure(self, what: str, exc: Exception) -> FmuError:
+        """FmuError "<name>: <what> failed: <exc>: <the FMU's log messages>" (and forget
+        them)."""
+        said = "; ".join(dict.fromkeys(self.messages)) or "the FMU logged no reason"
+        self.messages.clear()
+        return FmuError(f"{self.name}: {what} failed: {str(exc).rstrip('.')}: {said}")
 
     def _vr(self, name: str, causality: str) -> int:
         v = self.variables.get(name)
@@ -110,6 +144,13 @@ class Slave:
         """(Reset if used before,) set parameters, initialize at t = 0 with `inputs` (in the
         order of `u`, if given) and read the outputs."""
         values = {name: self._typed(name, value) for name, value in parameters.items()}
+        self.messages.clear()
+        try:
+            self._initialize(values, inputs)
+        except FMICallException as e:
+            raise self.failure("initialization", e) from None
+
+    def _initialize(self, values: dict, inputs: Sequence[float]) -> None:
         if not self._fresh:
             self.fmu.reset()
         self._fresh = False
@@ -179,10 +220,7 @@ class Slave:
         try:
             self.fmu.fmi2DoStep(self.fmu.component, t, h, fmi2True)
         except FMICallException as e:
-            raise FmuError(
-                f"{self.name}: doStep(t = {t:g} s, h = {h:g} s) failed: {e} "
-                "(the FMU's log message is above)"
-            ) from None
+            raise self.failure(f"doStep(t = {t:g} s, h = {h:g} s)", e) from None
         self.get()
 
     def close(self) -> None:

@@ -158,6 +158,21 @@ def test_a_failing_fmu_stops_the_run_clearly_and_the_instance_recovers(sim):
     assert np.all(np.isfinite(cosimulate(sim, scenario, "switching").theta))
 
 
+def test_a_failing_run_reports_the_fmus_own_reason(sim):
+    """The master logs with loggingOn and quotes the FMU's messages in the FmuError."""
+    with pytest.raises(FmuError) as failed:
+        cosimulate(sim, short(), "switching", rho_switch=-1.0)
+    text = str(failed.value)
+    assert "fmi2DoStep failed with status 2 (discard)" in text
+    assert "parameter rho_switch = -1.0 must be >= 0" in text
+    assert "log message is above" not in text
+    with pytest.raises(FmuError, match="parameter schedule = 2 must be 0 or 1"):
+        cosimulate(sim, short(), "lpv", schedule=2)
+    ok = sim.slave("MagLevPlant")
+    cosimulate(sim, short(), "lpv")
+    assert not ok.messages  # fmi2OK messages are not kept; a good run logs nothing worse
+
+
 def test_simulate_command_writes_csv_and_metrics(fmus, tmp_path, capsys):
     path = tmp_path / "quick.toml"
     path.write_text(
