@@ -17,6 +17,13 @@ the controller with its inputs set in initialization mode (the switching control
 initial mode from ρ_0). Row k of the result holds the signals at t_k and the torque held on
 [t_k, t_k+1); every FMU is stepped at every row, also the last one (t = stop time).
 
+Interruption. Python runs a signal handler in the main thread at the next bytecode, which during
+an FMI call is the FMU's own Python code (pythonfmu runs it in the caller's thread): a
+KeyboardInterrupt raised there becomes fmi2Fatal and crashed the process. While the master runs
+or closes FMUs, SIGINT and SIGTERM only set a flag (StopRequest); the loop checks it once per
+communication step, terminates and frees the instances and raises errors.Interrupted from its
+own code.
+
 Value references are resolved once per FMU; per step the master only fills preallocated ctypes
 arrays and calls fmi2SetReal / fmi2DoStep / fmi2GetReal. Instances are kept and reused with
 fmi2Reset for the next run.
@@ -26,8 +33,10 @@ from __future__ import annotations
 
 import json
 import shutil
+import signal
+import threading
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +53,7 @@ from fmpy.fmi2 import (
     fmi2ValueReference,
 )
 
-from ..errors import FmuError
+from ..errors import FmuError, Interrupted
 from ..interface import (
     CONTROLLER_DATA,
     CONTROLLER_FMUS,
@@ -64,6 +73,51 @@ FMI2_WARNING = 1
 """Lowest status of an FMU log message the master keeps (fmi2Warning; fmi2OK messages dropped)."""
 KEPT_MESSAGES = 20
 """Log messages kept per instance (the newest): what a failure report quotes."""
+
+
+class StopRequest:
+    """A stop flag for a master loop: set by SIGINT/SIGTERM while active (as a context manager,
+    main thread only: the signals' handlers are replaced and restored) or by `should_stop()`.
+
+    Calling it returns whether a stop was requested. A signal that arrived and was not taken
+    (`take()`) is delivered again to the restored handler on exit, in the caller's code.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, should_stop: Callable[[], bool] | None = None) -> None:
+        self.should_stop = should_stop
+        self.signum: int | None = None
+        self.requested = False
+        self._saved: dict[int, object] = {}
+
+    def _handler(self, signum: int, frame: object) -> None:
+        if self.signum is None:
+            self.signum = signum
+        self.requested = True
+
+    def __call__(self) -> bool:
+        if not self.requested and self.should_stop is not None and self.should_stop():
+            self.requested = True
+        return self.requested
+
+    def take(self) -> int | None:
+        """The signal that requested the stop (None: should_stop), marked as handled."""
+        signum, self.signum = self.signum, None
+        return signum
+
+    def __enter__(self) -> StopRequest:
+        if threading.current_thread() is threading.main_thread():
+            for s in self.SIGNALS:
+                self._saved[s] = signal.signal(s, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, handler in self._saved.items():
+            signal.signal(s, signal.SIG_DFL if handler is None else handler)
+        self._saved.clear()
+        if self.signum is not None:  # not taken: the restored handler decides
+            signal.raise_signal(self.take())
 
 
 def parameter_starts(path: Path) -> dict[str, float | bool]:
@@ -255,8 +309,18 @@ class CoSimulation:
             self._slaves[model] = Slave(self.fmus / f"{model}.fmu", *io)
         return self._slaves[model]
 
-    def run(self, scenario: Scenario, controller: str, order: str = "gauss-seidel") -> Trajectory:
+    def run(
+        self,
+        scenario: Scenario,
+        controller: str,
+        order: str = "gauss-seidel",
+        should_stop: Callable[[], bool] | None = None,
+    ) -> Trajectory:
         """One run of `controller` (a scenario controller name, e.g. "lpv") in `scenario`.
+
+        SIGINT, SIGTERM (when called in the main thread) or `should_stop()` returning True
+        (checked once per communication step) stop the run: every instance is terminated and
+        freed, then errors.Interrupted (a KeyboardInterrupt) is raised.
 
         order "gauss-seidel" (the master's own, see the module docstring; rows k = 0..N) or
         "jacobi" (every FMU gets the others' outputs at t_k, as ecos, libcosim, fmpy.ssp and
@@ -269,26 +333,35 @@ class CoSimulation:
             )
         if order not in ORDERS:
             raise FmuError(f"order {order!r} is invalid: allowed {', '.join(ORDERS)}")
-        ref, ctrl, plant = (
-            self.slave(m) for m in (REFERENCE_FMU, CONTROLLER_FMUS[controller], PLANT_FMU)
-        )
-        ref.initialize(scenario.reference.fmu_parameters())
-        plant.initialize(scenario.plant_parameters())
-        ctrl.initialize(
-            scenario.controller_fmu_parameters(controller), (ref.y[0], ref.y[1], plant.y[0])
-        )
         n, h = scenario.n_steps, scenario.step
         rows = np.empty((n + 1, len(COLUMNS)))
-        if order == "jacobi":
-            self._jacobi(ref, ctrl, plant, rows, h)
-        else:
-            self._gauss_seidel(ref, ctrl, plant, rows, h)
+        done = 0
+        with StopRequest(should_stop) as stop:
+            ref, ctrl, plant = (
+                self.slave(m) for m in (REFERENCE_FMU, CONTROLLER_FMUS[controller], PLANT_FMU)
+            )
+            ref.initialize(scenario.reference.fmu_parameters())
+            plant.initialize(scenario.plant_parameters())
+            ctrl.initialize(
+                scenario.controller_fmu_parameters(controller), (ref.y[0], ref.y[1], plant.y[0])
+            )
+            if not stop():
+                loop = self._jacobi if order == "jacobi" else self._gauss_seidel
+                done = loop(ref, ctrl, plant, rows, h, stop)
+            if stop():
+                signum = stop.take()
+                self.close()
+                by = "should_stop" if signum is None else signal.Signals(signum).name
+                raise Interrupted(
+                    signum, f"{controller} run stopped by {by} after {done} of {n + 1} steps"
+                )
         return Trajectory(*rows.T.copy())
 
     def controller_tables(self, controller: str) -> list[dict]:
         """What the controller's FMU carries in resources/ of each controller table: name, γ,
         number of ρ entries and representation ("lti", "grid", "dense"; "" if not recorded)."""
-        slave = self.slave(CONTROLLER_FMUS[controller])
+        with StopRequest():
+            slave = self.slave(CONTROLLER_FMUS[controller])
         info = []
         for name in CONTROLLER_DATA[controller]:
             data = slave.resource_json(f"{name}.json") or {}
@@ -305,9 +378,14 @@ class CoSimulation:
         return info
 
     @staticmethod
-    def _gauss_seidel(ref: Slave, ctrl: Slave, plant: Slave, rows: np.ndarray, h: float) -> None:
+    def _gauss_seidel(
+        ref: Slave, ctrl: Slave, plant: Slave, rows: np.ndarray, h: float, stop: StopRequest
+    ) -> int:
+        """Rows 0..N (see the module docstring); returns the number of rows done."""
         ry, cu, cy, pu, py = ref.y, ctrl.u, ctrl.y, plant.u, plant.y
         for k in range(len(rows)):
+            if stop():
+                return k
             t = k * h
             cu[0], cu[1], cu[2] = ry[0], ry[1], py[0]
             row = rows[k]
@@ -319,12 +397,18 @@ class CoSimulation:
             plant.step(t, h)
             ref.step(t, h)
             row[4], row[5], row[7] = cy[0], py[2], cy[1]
+        return len(rows)
 
     @staticmethod
-    def _jacobi(ref: Slave, ctrl: Slave, plant: Slave, rows: np.ndarray, h: float) -> None:
+    def _jacobi(
+        ref: Slave, ctrl: Slave, plant: Slave, rows: np.ndarray, h: float, stop: StopRequest
+    ) -> int:
+        """Rows 0..N in Jacobi order (see run); returns the number of rows done."""
         ry, cu, cy, pu, py = ref.y, ctrl.u, ctrl.y, plant.u, plant.y
         n = len(rows) - 1
         for k in range(n + 1):
+            if stop():
+                return k
             t = k * h
             cu[0], cu[1], cu[2] = ry[0], ry[1], py[0]
             pu[0] = cy[0]
@@ -336,12 +420,14 @@ class CoSimulation:
                 ctrl.step(t, h)
                 plant.step(t, h)
                 ref.step(t, h)
+        return n + 1
 
     def close(self) -> None:
-        """Free every instance."""
-        for s in self._slaves.values():
-            s.close()
-        self._slaves.clear()
+        """Free every instance (SIGINT/SIGTERM deferred until they are freed)."""
+        with StopRequest():
+            slaves, self._slaves = list(self._slaves.values()), {}
+            for s in slaves:
+                s.close()
 
     def __enter__(self) -> CoSimulation:
         return self

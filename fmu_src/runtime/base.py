@@ -82,6 +82,7 @@ class SlaveBase(Fmi2Slave):
         self._time = 0.0
         self._initialized = False
         self._phase = INSTANTIATED
+        self._interrupted = ""  # set by pythonfmu_fixes.guarded on a KeyboardInterrupt
         self._setup()
         self._initialize()
 
@@ -196,6 +197,9 @@ class SlaveBase(Fmi2Slave):
     @_guarded(lambda *a: False)
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self._refuse("doStep", STEPPING):
+            return False
+        if self._interrupted:
+            self.log_error(f"doStep discarded: {self._interrupted} (reset the instance)")
             return False
         problems = []
         if not (math.isfinite(step_size) and step_size > 0):

@@ -7,7 +7,8 @@
   fmi2Instantiate);
 - release_pythonfmu_state: the process exit writes into freed memory (heap corruption, SIGABRT);
 - guarded: a Python exception inside an FMI call becomes fmi2Fatal and the C wrapper frees the
-  instance (later calls crash the host), so every entry point logs and returns a safe value.
+  instance (later calls crash the host), so every entry point logs and returns a safe value -
+  also for KeyboardInterrupt and the other BaseExceptions.
 
 What pythonfmu 0.7 cannot do (its C wrapper, PySlaveInstance.cpp / fmi2.cpp): return fmi2Error.
 Every Python exception is rethrown as pythonfmu::fatal_error (fmi2Fatal, after the wrapper has
@@ -149,15 +150,33 @@ atexit.register(release_pythonfmu_state)  # every runtime copy: idempotent
 
 
 def guarded(default: Callable[..., Any]) -> Callable:
-    """Decorator: log any exception through the FMI logger and return default(*args) instead."""
+    """Decorator: log any exception through the FMI logger and return default(*args) instead.
+
+    Also KeyboardInterrupt (a host's SIGINT handler runs in whatever Python code the main
+    thread executes, so also inside an FMI call), SystemExit and the other BaseExceptions: let
+    out, pythonfmu makes them fmi2Fatal and the host crashes later. The instance remembers an
+    interruption (`self._interrupted`, its message): do_step discards from then on, so that the
+    host's loop ends at its next step instead of running on as if nothing had happened.
+    Not airtight: an interrupt handled at the wrapper's first bytecode (before its `try`) or in
+    the slave's __init__ (fmi2Instantiate, fmi2Reset) still escapes. A host must not raise from
+    a signal handler during FMI calls; the project's master defers SIGINT/SIGTERM.
+    """
 
     def decorate(method: Callable) -> Callable:
         @functools.wraps(method)
         def wrapper(self: Any, *args: Any) -> Any:
             try:
                 return method(self, *args)
-            except Exception as exc:  # an exception here would crash the host
-                self.log_error(f"{method.__name__} failed: {type(exc).__name__}: {exc}")
+            except BaseException as exc:  # an exception here would crash the host
+                reason = f"{method.__name__} failed: {type(exc).__name__}" + (
+                    f": {exc}" if str(exc) else ""
+                )
+                try:
+                    if not isinstance(exc, Exception):
+                        self._interrupted = f"{method.__name__} interrupted by {type(exc).__name__}"
+                    self.log_error(reason)
+                except BaseException:  # a second interrupt while logging: still return
+                    pass
                 return default(*args)
 
         return wrapper

@@ -10,11 +10,13 @@ import argparse
 import logging
 import math
 import shutil
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from .design.settings import PAPER_DESIGN, STRUCTURES
-from .errors import MaglevError
+from .errors import Interrupted, MaglevError
 from .outputs import output_file, output_folder
 
 log = logging.getLogger("maglev_lpv")
@@ -171,20 +173,37 @@ def configure_logging(quiet: bool = False, verbose: bool = False) -> logging.Han
     return handler
 
 
+def _terminated(signum: int, frame: object) -> None:
+    """SIGTERM handler of main: stop like Ctrl-C (the master defers it while FMUs run)."""
+    raise Interrupted(signum, "terminated")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `maglev-lpv` console script.
 
     Bad input and failed solves end with their message on stderr and exit code 2, not a traceback.
+    Ctrl-C (SIGINT) and SIGTERM end with a one-line message and exit code 130 / 143 (128 +
+    signal), after the FMU instances are freed.
     """
     args = build_parser().parse_args(argv)
     level = log.level
     handler = configure_logging(args.quiet, args.verbose)
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminated) if main_thread else None
     try:
         return int(args.func(args))
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", None) or signal.SIGINT
+        detail = f": {exc}" if str(exc) else ""
+        name = signal.Signals(signum).name
+        print(f"maglev-lpv {args.command}: stopped by {name}{detail}", file=sys.stderr)
+        return 128 + signum
     except (MaglevError, FileNotFoundError) as exc:
         print(f"maglev-lpv {args.command}: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
     finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
         log.removeHandler(handler)
         log.setLevel(level)
 

@@ -6,7 +6,14 @@ can print it as one line (exit code 2) instead of a traceback.
 
 from __future__ import annotations
 
-__all__ = ["FmuError", "MaglevError", "ParameterError", "ScenarioError", "SynthesisError"]
+__all__ = [
+    "FmuError",
+    "Interrupted",
+    "MaglevError",
+    "ParameterError",
+    "ScenarioError",
+    "SynthesisError",
+]
 
 
 class MaglevError(Exception):
@@ -28,3 +35,13 @@ class SynthesisError(MaglevError, RuntimeError):
 
 class FmuError(MaglevError, RuntimeError):
     """An FMU is missing, lacks a variable the master needs, or failed during a run."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped on request (SIGINT, SIGTERM or a `should_stop` callable), raised from the
+    master's own code after its FMU instances were terminated and freed. `signum`: the signal
+    (None for should_stop); the command line exits with 128 + signum."""
+
+    def __init__(self, signum: int | None, message: str) -> None:
+        super().__init__(message)
+        self.signum = signum
