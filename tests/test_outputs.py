@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import signal
 import subprocess
 import sys
+import time
 import zipfile
 from pathlib import Path
 
@@ -259,3 +261,69 @@ def test_outputs_get_the_permissions_of_a_plain_folder(tmp_path):
     with output_folder(tmp_path / "made") as tmp:
         (tmp / "x").write_text("1")
     assert (tmp_path / "made").stat().st_mode == plain.stat().st_mode
+
+
+def _stop_after(args: list[str], first_line: str, signum: int, delay: float) -> tuple[int, str]:
+    """Run `maglev-lpv ARGS`, send `signum` `delay` s after the line starting `first_line`;
+    (exit code, stderr)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "maglev_lpv.cli", *args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        seen = ""
+        while not seen.startswith(first_line):
+            seen = proc.stderr.readline()
+            assert seen, "the command ended before the signal"
+        time.sleep(delay)
+        proc.send_signal(signum)
+        return proc.wait(timeout=60), proc.stderr.read()
+    finally:
+        proc.kill()
+
+
+@pytest.mark.slow
+def test_an_interrupted_simulate_leaves_the_previous_results(built, tmp_path):
+    long = scenario_file(
+        tmp_path,
+        "long",
+        QUICK.replace("stop_time_s = 5.0", "stop_time_s = 600.0").replace(
+            "step_s = 0.1", "step_s = 0.002"
+        ),
+    )
+    out = tmp_path / "runs"
+    assert (
+        main(
+            [
+                "-q",
+                "simulate",
+                str(scenario_file(tmp_path)),
+                "--fmus",
+                str(built.folder),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    before = digest(out)
+    rc, err = _stop_after(
+        ["simulate", str(long), "--fmus", str(built.folder), "--out", str(out)],
+        "scenario long",
+        signal.SIGINT,
+        1.0,
+    )
+    assert rc == 130 and "stopped by SIGINT" in err
+    assert digest(out) == before
+
+
+@pytest.mark.slow
+def test_a_terminated_design_leaves_the_previous_output(tmp_path):
+    out = tmp_path / "d"
+    write_controllers(out / "controllers")
+    before = digest(out)
+    rc, err = _stop_after(["design", "--out", str(out)], "== frozen grid", signal.SIGTERM, 0.5)
+    assert rc == 143 and "stopped by SIGTERM" in err
+    assert digest(out) == before
