@@ -45,6 +45,16 @@ def scenario_file(folder: Path, name: str = "quick", text: str = QUICK) -> Path:
     return path
 
 
+def start(args: list[str]) -> subprocess.Popen:
+    """`maglev-lpv ARGS` in a child process, its stderr piped."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "maglev_lpv.cli", *args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
 def cli(args: list[str], capsys) -> tuple[int, str]:
     rc = main(args)
     return rc, capsys.readouterr().err
@@ -90,22 +100,7 @@ def test_two_simulate_commands_on_one_output_lose_nothing(built, tmp_path):
     out = tmp_path / "runs"
     files = [scenario_file(tmp_path, f"quick{i}") for i in range(2)]
     procs = [
-        subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "maglev_lpv.cli",
-                "-q",
-                "simulate",
-                str(f),
-                "--fmus",
-                str(built.folder),
-                "--out",
-                str(out),
-            ],
-            stderr=subprocess.PIPE,
-            text=True,
-        )
+        start(["-q", "simulate", str(f), "--fmus", str(built.folder), "--out", str(out)])
         for f in files
     ]
     for p in procs:
@@ -120,21 +115,7 @@ def test_two_build_fmus_commands_on_one_output_give_valid_fmus(tmp_path):
     controllers = write_controllers(tmp_path / "c")
     out = tmp_path / "fmus"
     procs = [
-        subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "maglev_lpv.cli",
-                "-q",
-                "build-fmus",
-                "--controllers",
-                str(controllers),
-                "--out",
-                str(out),
-            ],
-            stderr=subprocess.PIPE,
-            text=True,
-        )
+        start(["-q", "build-fmus", "--controllers", str(controllers), "--out", str(out)])
         for _ in range(2)
     ]
     for p in procs:
@@ -266,12 +247,7 @@ def test_outputs_get_the_permissions_of_a_plain_folder(tmp_path):
 def _stop_after(args: list[str], first_line: str, signum: int, delay: float) -> tuple[int, str]:
     """Run `maglev-lpv ARGS`, send `signum` `delay` s after the line starting `first_line`;
     (exit code, stderr)."""
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "maglev_lpv.cli", *args],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = start(args)
     try:
         seen = ""
         while not seen.startswith(first_line):
