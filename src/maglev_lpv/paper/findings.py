@@ -12,7 +12,16 @@ import numpy as np
 
 from ..cosim.metrics import saturation_intervals
 from ..cosim.run import Run
-from .numbers import DIRECTIONS, FIG6_THETA_AXIS_DEG, HIGH, NOMINAL, OPPOSING, RAMPS
+from .numbers import (
+    DIRECTIONS,
+    FIG6_THETA_AXIS_DEG,
+    HIGH,
+    NOMINAL,
+    OPPOSING,
+    POINTING_OVERSHOOT_HIGH_PCT,
+    POINTING_SATURATED_S,
+    RAMPS,
+)
 
 Runs = dict[tuple[str, str], Run]
 START_S = 100.0  # the start of the slew: where a disturbance against it pushes θ below 0
@@ -63,7 +72,7 @@ def _pointing_overshoot(get: Callable[[str, str], Run | None]) -> tuple[str, boo
     if run is None:
         return "not run", None
     pct = run.metrics["overshoot_pct"]
-    return f"{pct:.1f} %", 18.0 <= pct <= 72.0
+    return f"{pct:.1f} %", 0.5 <= pct / POINTING_OVERSHOOT_HIGH_PCT <= 2.0
 
 
 def _slewing_reach(get: Callable[[str, str], Run | None]) -> tuple[str, bool | None]:
@@ -88,18 +97,36 @@ def _theta_minimum(get: Callable[[str, str], Run | None]) -> tuple[str, bool | N
     return f"lowest θ {min(lows):.1f}°", min(lows) < -1.0
 
 
+def saturated_for(case: str) -> float:
+    """Length of the paper's saturation interval of pointing H∞ [s]."""
+    a, b = POINTING_SATURATED_S[case]
+    return b - a
+
+
+def _span(case: str) -> str:
+    a, b = POINTING_SATURATED_S[case]
+    return f"{a:g}–{b:g} s"
+
+
 CLUES = (
     Clue(
-        "pointing H∞ saturated for the first 65 s of the slew (nominal)",
-        "its saturation interval overlaps 20–85 s by ≥ 50 %",
-        _first_saturation(NOMINAL, (20.0, 85.0), 0.5),
+        f"pointing H∞ saturated for the first {saturated_for(NOMINAL):g} s of the slew (nominal)",
+        f"its saturation interval overlaps {_span(NOMINAL)} by ≥ 50 %",
+        _first_saturation(NOMINAL, POINTING_SATURATED_S[NOMINAL], 0.5),
     ),
     Clue(
-        "pointing H∞ at 1.6× saturated from 22 s until 224 s",
-        "its saturation interval overlaps 22–224 s by ≥ 50 %",
-        _first_saturation(HIGH, (22.0, 224.0), 0.5),
+        "pointing H∞ at 1.6× saturated from {:g} s until {:g} s".format(
+            *POINTING_SATURATED_S[HIGH]
+        ),
+        f"its saturation interval overlaps {_span(HIGH)} by ≥ 50 %",
+        _first_saturation(HIGH, POINTING_SATURATED_S[HIGH], 0.5),
     ),
-    Clue("pointing H∞ at 1.6× overshoots ≈ 36 %", "overshoot within 18–72 %", _pointing_overshoot),
+    Clue(
+        f"pointing H∞ at 1.6× overshoots ≈ {POINTING_OVERSHOOT_HIGH_PCT:g} %",
+        f"overshoot within {0.5 * POINTING_OVERSHOOT_HIGH_PCT:g}–"
+        f"{2 * POINTING_OVERSHOOT_HIGH_PCT:g} %",
+        _pointing_overshoot,
+    ),
     Clue(
         "the slewing H∞ controller fails to reach the final attitude (nominal)",
         "it never reaches 180°",

@@ -66,6 +66,11 @@ PAPER_NUMBERS = (
 )
 """The paper's numbers, the only place they are written down."""
 
+POINTING_SATURATED_S = {NOMINAL: (20.0, 85.0), HIGH: (22.0, 224.0)}
+"""When the paper's pointing H∞ controller was saturated [s]: "the first 65 s of the slew" (which
+starts at 20 s), "from 22 s until 224 s" at 1.6× (the same statements as in PAPER_NUMBERS)."""
+POINTING_OVERSHOOT_HIGH_PCT = 36.0  # "approximately 36 %" at 1.6×
+
 FIG6_THETA_AXIS_DEG = (-35.0, 270.0)
 """The θ axis of the paper's Fig. 6 [deg] (its lower end is a clue to the disturbance direction)."""
 FIG6_TIME_AXIS_S = (0.0, 500.0)
