@@ -169,3 +169,18 @@ def test_lpv_scheduled_on_the_reference(built, sim):
 def test_lpv_fmu_refuses_an_unknown_schedule(sim):
     with pytest.raises(FmuError, match="doStep"):
         sim.run(slew(stop=1.0, controller_parameters={"lpv": {"schedule": 2}}), "lpv")
+
+
+def test_simulate_runs_a_subset_of_a_scenario_with_parameters_for_others(built, tmp_path):
+    import maglev_lpv
+
+    path = tmp_path / "mixed.toml"
+    path.write_text(
+        'controllers = ["lpv", "switching"]\nstop_time_s = 2.0\n'
+        "[reference]\nfinal_deg = 5.0\n[controller_parameters.switching]\n"
+        "rho_switch = 0.1\n"
+    )
+    (run,) = maglev_lpv.simulate(path, built.folder, controllers=["lpv"])
+    assert run.controller == "lpv" and run.trajectory.time[-1] == pytest.approx(2.0)
+    with pytest.raises(ScenarioError, match="at most once"):
+        maglev_lpv.simulate(path, built.folder, controllers=["lpv", "lpv"])

@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .design.settings import PAPER_DESIGN, DesignSettings, Structure
-from .errors import FmuError, ParameterError
+from .errors import FmuError, ParameterError, ScenarioError
+from .interface import CONTROLLER_FMUS
 from .outputs import output_folder
 
 if TYPE_CHECKING:
@@ -184,8 +185,11 @@ def simulate(
     if overrides:
         sc = sc.with_overrides(**overrides)
     chosen = sc.controllers if controllers is None else tuple(controllers)
-    if controllers is not None:
-        sc = sc.with_overrides(controllers=list(chosen))
+    allowed = ", ".join(CONTROLLER_FMUS)
+    if not chosen or len(set(chosen)) < len(chosen) or not set(chosen) <= set(CONTROLLER_FMUS):
+        raise ScenarioError(
+            f"controllers = {list(chosen)!r} is invalid: allowed each of {allowed} at most once"
+        )
     with CoSimulation(_fmu_folder(fmus)) as sim:
         return run_scenario(sc, sim, chosen)
 
