@@ -7,11 +7,10 @@ from __future__ import annotations
 
 import datetime
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 from ..cosim.master import parameter_starts
-from ..cosim.metrics import saturation_intervals, settle_time
 from ..cosim.run import Run
 from ..cosim.scenario import SCENARIO_DIR
 from ..design.settings import PAPER_DESIGN
@@ -34,114 +33,14 @@ from .numbers import (
     PRINTED,
     RAMPS,
 )
-
-
-def _s(value: float | None) -> str:
-    return "never" if value is None else f"{value:.1f} s"
-
-
-def _intervals(run: Run) -> str:
-    spans = saturation_intervals(run.trajectory, run.scenario.plant_model().tau_max)
-    if not spans:
-        return "never saturated"
-    total = sum(b - a for a, b in spans)
-    first = f"{spans[0][0]:.1f}–{spans[0][1]:.1f} s"
-    if len(spans) == 1:
-        return f"{first} ({total:.1f} s)"
-    return f"first {first}, {len(spans)} intervals up to {spans[-1][1]:.1f} s, total {total:.1f} s"
-
-
-QUANTITIES: dict[str, tuple[str, Callable[[Run], str]]] = {
-    "t_first_reach_s": ("first reaches θ_final", lambda r: _s(r.metrics["t_first_reach_s"])),
-    "t_settle_1deg_s": ("inside 1° after", lambda r: _s(r.metrics["t_settle_1deg_s"])),
-    "t_settle_0p2deg_s": (
-        "inside 0.2° after",
-        lambda r: _s(
-            settle_time(
-                r.trajectory.time,
-                r.trajectory.theta - r.scenario.reference.final,
-                math.radians(0.2),
-            )
-        ),
-    ),
-    "t_settle_0p1deg_s": ("inside 0.1° after", lambda r: _s(r.metrics["t_settle_0p1deg_s"])),
-    "overshoot_pct": (
-        "maximum overshoot",
-        lambda r: f"{r.metrics['overshoot_pct']:.1f} % ({r.metrics['overshoot_deg']:.1f}°)",
-    ),
-    "saturation_time_s": ("time in saturation", lambda r: _s(r.metrics["saturation_time_s"])),
-    "saturation_intervals": ("in saturation", _intervals),
-}
-"""Report quantity → (label, our value of a run as text)."""
-
-
-MARGIN_KEYS = (("min_pm_deg", "°"), ("min_gm_db", " dB"))
-"""Margin keys of out/design/summary.json (per controller, and in its "lpv" entry) and units."""
-
-
-def _number_text(value: object, unit: str, digits: int = 2) -> str:
-    return f"{value:.{digits}f}{unit}" if isinstance(value, int | float) else "—"
-
-
-def design_numbers(summary: dict) -> dict[str, str]:
-    """Design numbers as text ('—' where missing) from the design summary (design.summary):
-    γ (γ_opt) and margins per H∞ controller, γ and the margins over the dense ρ grid of the LPV
-    controller (the frozen checks of the table that is shipped)."""
-    entries = dict(summary.get("controllers") or {})
-    lpv = summary.get("lpv") or {}
-    if lpv:
-        entries["lpv"] = {
-            "gamma": lpv.get("gamma"),
-            "gamma_opt": lpv.get("gamma_opt"),
-            **{k: (lpv.get("dense_grid") or {}).get(k) for k, _ in MARGIN_KEYS},
-        }
-    numbers = {}
-    for name in ("hinf_pointing", "hinf_slewing", "lpv"):
-        entry = entries.get(name) or {}
-        gamma, opt = entry.get("gamma"), entry.get("gamma_opt")
-        text = _number_text(gamma, "", 4)
-        if isinstance(opt, float) and text != "—":
-            text += f" (γ_opt {opt:.4g})"
-        numbers[f"gamma_{name}"] = text
-        for key, unit in MARGIN_KEYS:
-            numbers[f"{key}_{name}"] = _number_text(entry.get(key), unit)
-    return numbers
-
-
-def _table(header: list[str], rows: list[list[str]]) -> list[str]:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    return lines + ["| " + " | ".join(row) + " |" for row in rows]
-
-
-METRIC_COLUMNS = (
-    ("reach [s]", "t_first_reach_s", 1),
-    ("1° band [s]", "t_settle_1deg_s", 1),
-    ("0.1° band [s]", "t_settle_0p1deg_s", 1),
-    ("overshoot [deg]", "overshoot_deg", 2),
-    ("overshoot [%]", "overshoot_pct", 1),
-    ("saturated [s]", "saturation_time_s", 1),
-    ("impulse [N·s]", "impulse_Ns", 4),
-    ("final error [deg]", "final_error_deg", 3),
+from .tables import (
+    MARGIN_KEYS,
+    QUANTITIES,
+    design_numbers,
+    markdown_table,
+    metrics_table,
+    number_text,
 )
-
-
-def _metrics_table(runs: list[Run]) -> list[str]:
-    rows = [
-        [
-            r.scenario.name,
-            NAMES[r.controller],
-            f"{r.scenario.step:g}",
-            f"{r.scenario.disturbance_sign:+.0f}·{r.scenario.disturbance_scale:g}",
-            "on" if r.scenario.anti_windup else "off",
-            *(
-                "never" if r.metrics[k] is None else f"{r.metrics[k]:.{d}f}"
-                for _, k, d in METRIC_COLUMNS
-            ),
-        ]
-        for r in runs
-    ]
-    header = ["scenario", "controller", "step [s]", "τ_d factor", "anti-windup"]
-    return _table([*header, *(c for c, _, _ in METRIC_COLUMNS)], rows)
 
 
 def _switching_setting(out: Path) -> str:
@@ -184,21 +83,21 @@ def _design_section(summary: dict) -> list[str]:
             [
                 "LPV induced L2 bound (certificate)",
                 "not stated",
-                f"{_number_text(cert.get('induced_l2_bound'), '', 4)} on "
+                f"{number_text(cert.get('induced_l2_bound'), '', 4)} on "
                 f"{cert.get('grid_points')} ρ (largest frozen norm there "
-                f"{_number_text(cert.get('max_frozen_hinf_on_grid'), '', 4)})",
+                f"{number_text(cert.get('max_frozen_hinf_on_grid'), '', 4)})",
             ],
             [
                 "LPV frozen H∞ norms (checks)",
                 "not stated",
-                f"≤ {_number_text(dense.get('max_frozen_hinf'), '', 4)} on "
+                f"≤ {number_text(dense.get('max_frozen_hinf'), '', 4)} on "
                 f"{len(dense.get('rho', []))} ρ",
             ],
         ]
     return [
         "## Design",
         "",
-        *_table(["quantity", "paper", "ours"], rows),
+        *markdown_table(["quantity", "paper", "ours"], rows),
         "",
         "The margins are those of the shipped table at every check point (linear "
         "interpolation between its entries, as the FMU evaluates it).",
@@ -229,7 +128,7 @@ def _direction_section(runs: dict[tuple[str, str], Run]) -> list[str]:
         "(at 1.6× it exceeds τ_max between 64° and 116°, where no controller can brake). The "
         "paper's own statements about its runs decide the direction; our runs of both:",
         "",
-        *_table(
+        *markdown_table(
             ["the paper says", "criterion", *(f"ours, {v}" for v in DIRECTIONS.values())], table
         ),
         "",
@@ -251,7 +150,7 @@ def _paper_section(runs: dict[tuple[str, str], Run]) -> list[str]:
     for d, text in DIRECTIONS.items():
         lines += [f"![θ, {text}](fig_theta_{d}.png)", ""]
     lines += [
-        *_table(
+        *markdown_table(
             [
                 "disturbance",
                 "controller",
@@ -300,13 +199,13 @@ def _findings_section(
         lines += [
             f"The paper's ranking with {text}:",
             "",
-            *_table(["claim", "holds", "ours"], _finding_rows(ranking_findings(runs, d))),
+            *markdown_table(["claim", "holds", "ours"], _finding_rows(ranking_findings(runs, d))),
             "",
         ]
     lines += [
         "Design and anti-windup (the latter not in the paper, which names it future work):",
         "",
-        *_table(
+        *markdown_table(
             ["claim", "holds", "ours"],
             _finding_rows(margins + anti_windup_findings(runs, step, suffix)),
         ),
@@ -331,7 +230,7 @@ def _anti_windup_section(runs: dict[tuple[str, str], Run], suffix: str) -> list[
         "",
         "![anti-windup](fig_anti_windup.png)",
         "",
-        *_metrics_table([r for pair in pairs for r in pair]),
+        *metrics_table([r for pair in pairs for r in pair]),
         "",
     ]
 
@@ -349,7 +248,7 @@ def _provenance_section(runs: dict[tuple[str, str], Run]) -> list[str]:
         "",
         "SHA-256 of every FMU and scenario the runs used (also in each `runs/metrics.json` entry):",
         "",
-        *_table(["input", "SHA-256"], rows),
+        *markdown_table(["input", "SHA-256"], rows),
         "",
     ]
 
@@ -412,7 +311,7 @@ def write_report(
         "`runs/metrics.json`, CSV files in `runs/<scenario>/<controller>.csv`; τ_d factor = "
         "sign·scale of the disturbance; impulse = ∫|τ| dt / lever arm (propellant proxy).",
         "",
-        *_metrics_table(list(runs.values())),
+        *metrics_table(list(runs.values())),
         "",
     ]
     if fine_runs:
@@ -423,7 +322,7 @@ def write_report(
             "The paper runs again with a smaller step (controller sampling): differences here are "
             "the sampling effect, not the design.",
             "",
-            *_metrics_table([r for pair in zip(coarse, fine_runs, strict=True) for r in pair]),
+            *metrics_table([r for pair in zip(coarse, fine_runs, strict=True) for r in pair]),
             "",
         ]
     lines += ["## Why the numbers can differ from the paper", "", *NOTES, ""]
