@@ -162,6 +162,7 @@ class Slave:
             instanceName=self.name,
         )
         self.messages: deque[str] = deque(maxlen=KEPT_MESSAGES)
+        self._resources: dict[str, dict | None] = {}
         # the callbacks must live as long as the instance (the FMU keeps a pointer to them)
         self._logger = fmi2CallbackLoggerTYPE(self._log)
         self._callbacks = fmi2CallbackFunctions()
@@ -257,9 +258,11 @@ class Slave:
         )
 
     def resource_json(self, name: str) -> dict | None:
-        """The FMU's resources/<name> as JSON (None if it has no such file)."""
-        path = Path(self._unzip) / "resources" / name
-        return json.loads(path.read_text()) if path.is_file() else None
+        """The FMU's resources/<name> as JSON (None if it has no such file), read once."""
+        if name not in self._resources:
+            path = Path(self._unzip) / "resources" / name
+            self._resources[name] = json.loads(path.read_text()) if path.is_file() else None
+        return self._resources[name]
 
     def set(self) -> None:
         """Write the input array `u` to the FMU."""

@@ -136,3 +136,15 @@ def test_run_paper_whole_chain(tmp_path, caplog):
     assert "| nominal | LPV | first reaches θ_final | 225 s |" in text
     assert (tmp_path / "fig_theta_opposing.png").is_file()
     assert (tmp_path / "fig_anti_windup.png").is_file()
+
+
+def test_unbrakable_span_is_where_the_disturbance_exceeds_tau_max():
+    from maglev_lpv.design.plant import MagLevPlant
+    from maglev_lpv.paper.findings import unbrakable_span
+
+    plant = MagLevPlant(disturbance_scale=1.6)
+    low, high = unbrakable_span(plant)
+    for edge in (low, high):
+        assert plant.disturbance(math.radians(edge)) == pytest.approx(plant.tau_max, rel=1e-12)
+    assert plant.disturbance(math.radians(90.0)) > plant.tau_max
+    assert unbrakable_span(MagLevPlant()) is None  # nominal: always below τ_max

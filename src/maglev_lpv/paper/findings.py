@@ -12,6 +12,7 @@ import numpy as np
 
 from ..cosim.metrics import saturation_intervals
 from ..cosim.run import Run
+from ..design.plant import MagLevPlant
 from .numbers import (
     DIRECTIONS,
     FIG6_THETA_AXIS_DEG,
@@ -42,6 +43,18 @@ def overlap(a: tuple[float, float], b: tuple[float, float]) -> float:
 def saturated_within(run: Run, start: float, end: float) -> float:
     """Seconds of saturation inside [start, end] [s]."""
     return sum(max(0.0, min(b, end) - max(a, start)) for a, b in spans(run))
+
+
+def unbrakable_span(plant: MagLevPlant) -> tuple[float, float] | None:
+    """Attitudes [deg] where the disturbance as printed, s·(τ_d0 + τ_d1 sin θ), exceeds τ_max
+    (no controller can hold or brake the satellite there); None if it never does."""
+    if plant.tau_d1 <= 0:
+        return None
+    x = (plant.tau_max / plant.disturbance_scale - plant.tau_d0) / plant.tau_d1
+    if x >= 1.0:
+        return None
+    low = math.degrees(math.asin(max(x, -1.0)))
+    return low, 180.0 - low
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ from pathlib import Path
 from ..cosim.master import parameter_starts
 from ..cosim.run import Run
 from ..cosim.scenario import SCENARIO_DIR
+from ..design.plant import NOMINAL_PLANT
 from ..design.settings import PAPER_DESIGN
 from ..interface import CONTROLLER_FMUS
 from ..metadata import package_version
@@ -22,11 +23,13 @@ from .findings import (
     direction_rows,
     fitting_direction,
     ranking_findings,
+    unbrakable_span,
 )
 from .numbers import (
     DESIGN,
     DESIGN_LABELS,
     DIRECTIONS,
+    HIGH,
     NAMES,
     OPPOSING,
     PAPER_NUMBERS,
@@ -121,12 +124,21 @@ def _direction_section(runs: dict[tuple[str, str], Run]) -> list[str]:
         "opposing the slew"
         + (f": the paper's results fit **{DIRECTIONS[best]}**." if best else ".")
     )
+    high = next((r for (s, _), r in runs.items() if s == RAMPS[HIGH, PRINTED]), None)
+    plant = high.scenario.plant_model() if high else NOMINAL_PLANT
+    span = unbrakable_span(plant)
+    where = (
+        f" (at {plant.disturbance_scale:g}× it exceeds τ_max between {span[0]:.0f}° and "
+        f"{span[1]:.0f}°, where no controller can brake)"
+        if span
+        else ""
+    )
     return [
         "## Which way the disturbance pushes",
         "",
-        "As printed, τ_d = s·(2.5 + 1.6 sin θ) µN·m pushes the satellite along the 0 → 180° slew "
-        "(at 1.6× it exceeds τ_max between 64° and 116°, where no controller can brake). The "
-        "paper's own statements about its runs decide the direction; our runs of both:",
+        f"As printed, τ_d = s·({1e6 * plant.tau_d0:g} + {1e6 * plant.tau_d1:g} sin θ) µN·m pushes "
+        f"the satellite along the 0 → 180° slew{where}. The paper's own statements about its runs "
+        "decide the direction; our runs of both:",
         "",
         *markdown_table(
             ["the paper says", "criterion", *(f"ours, {v}" for v in DIRECTIONS.values())], table
