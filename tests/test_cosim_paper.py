@@ -140,6 +140,7 @@ def test_run_paper_whole_chain(tmp_path, caplog):
 
 def test_unbrakable_span_is_where_the_disturbance_exceeds_tau_max():
     from maglev_lpv.design.plant import MagLevPlant
+
     from maglev_lpv.paper.findings import unbrakable_span
 
     plant = MagLevPlant(disturbance_scale=1.6)
