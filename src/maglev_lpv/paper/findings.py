@@ -40,6 +40,14 @@ def overlap(a: tuple[float, float], b: tuple[float, float]) -> float:
     return inter / union if union > 0 else 0.0
 
 
+def slew_window(run: Run) -> tuple[float, float]:
+    """Start and end [s] of the run's reference ramp (a step: its time, twice)."""
+    ref = run.scenario.reference
+    if ref.profile == "step":
+        return ref.start_time, ref.start_time
+    return ref.start_time, ref.start_time + abs(ref.final - ref.start) / ref.rate
+
+
 def saturated_within(run: Run, start: float, end: float) -> float:
     """Seconds of saturation inside [start, end] [s]."""
     return sum(max(0.0, min(b, end) - max(a, start)) for a, b in spans(run))
@@ -214,12 +222,13 @@ def ranking_findings(runs: Runs, direction: str = OPPOSING) -> list[Finding]:
                 )
             )
     if pointing:
-        sat = saturated_within(pointing, 20.0, 200.0)
+        start, end = slew_window(pointing)
+        sat = saturated_within(pointing, start, end)
         out.append(
             Finding(
-                "pointing H∞ is saturated over most of the slew at 1.6× (20–200 s)",
-                sat > 90.0,
-                f"saturated {sat:.0f} s of the 180 s slew",
+                f"pointing H∞ is saturated over most of the slew at 1.6× ({start:g}–{end:g} s)",
+                sat > 0.5 * (end - start),
+                f"saturated {sat:.0f} s of the {end - start:g} s slew",
             )
         )
     slewing = get(NOMINAL, "hinf_slewing")
