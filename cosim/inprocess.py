@@ -12,10 +12,13 @@ the reference). SwitchedController mirrors the switching baseline of the control
 Anti-windup as the controller FMUs document it: when |τ_k| > τ_max and the change of the slowest
 real controller mode pushes τ_k further out, that change is dropped; the projector onto the mode
 is computed here independently (scipy's left and right eigenvectors).
+Sensor model of the controller FMUs (SensedLaw): the law sees θ_m(k) = θ(t_k−d) + bias + σ·n_k,
+n_k from the same counter-based splitmix64/Box–Muller stream, computed here with numpy.
 """
 
 from __future__ import annotations
 
+import collections
 import math
 from typing import Protocol
 
@@ -25,6 +28,7 @@ from scipy.linalg import eig, expm
 
 from ..design.artifacts import ControllerTable, interpolate
 from ..design.plant import MagLevPlant
+from ..interface import SENSOR_PARAMETERS
 from .scenario import Scenario
 from .trajectory import Trajectory
 
@@ -176,6 +180,53 @@ class SwitchedController:
         return self.tau, rho
 
 
+def sensor_noise(seed: int, first: int, count: int) -> np.ndarray:
+    """Samples n_first … n_first+count−1 of the sensors' N(0, 1) noise from `seed`: Box–Muller on
+    outputs 2k+1 and 2k+2 of the splitmix64 stream seeded with `seed` (uint64 wrap-around)."""
+    m = np.arange(2 * first + 1, 2 * (first + count) + 1, dtype=np.uint64)
+    z = np.uint64(seed) + m * np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z ^= z >> np.uint64(31)
+    u = ((z >> np.uint64(11)).astype(float) + 0.5) * 2.0**-53
+    return np.sqrt(-2.0 * np.log(u[0::2])) * np.cos(2.0 * math.pi * u[1::2])
+
+
+class SensedLaw:
+    """A control law behind the controller FMUs' attitude sensor: sample k gets
+    θ_m = θ(t_k−delay) + bias + noise·n_k [rad] (θ(t_i) for i < 0: the first sample's θ)."""
+
+    CHUNK = 4096  # noise samples computed at a time
+
+    def __init__(self, law: ControlLaw, bias: float, noise: float, seed: int, delay: int) -> None:
+        self.law, self.bias, self.noise, self.seed, self.delay = law, bias, noise, seed, delay
+        self.reset()
+
+    def reset(self) -> None:
+        """Reset the law; empty the delay line; back to noise sample 0."""
+        self.law.reset()
+        self.line: collections.deque[float] | None = None
+        self.k = 0
+        self.samples = np.zeros(0)
+
+    def measure(self, theta: float) -> float:
+        """θ_m [rad] of this sample from the true θ [rad]."""
+        if self.line is None:
+            self.line = collections.deque([theta] * (self.delay + 1), maxlen=self.delay + 1)
+        self.line.append(theta)
+        theta_m = self.line[0] + self.bias
+        if self.noise != 0.0:
+            if self.k % self.CHUNK == 0:
+                self.samples = sensor_noise(self.seed, self.k, self.CHUNK)
+            theta_m += self.noise * float(self.samples[self.k % self.CHUNK])
+        self.k += 1
+        return theta_m
+
+    def step(self, theta_ref: float, theta_final: float, theta: float) -> tuple[float, float]:
+        """The law's (τ_k, ρ_k) from the measured attitude."""
+        return self.law.step(theta_ref, theta_final, self.measure(theta))
+
+
 def plant_step(
     plant: MagLevPlant, theta: float, omega: float, tau: float, h: float
 ) -> tuple[float, float]:
@@ -217,17 +268,30 @@ def control_law(
     """The in-process law of a scenario controller name ("lpv", "hinf_pointing", "hinf_slewing",
     "switching") from the tables by name, with the controller FMU's parameters: anti_windup and
     tau_max [N·m], schedule (LPV: 0 measured θ, 1 reference), rho_switch, rho_hysteresis [rad]
-    and bumpless (switching, then required)."""
+    and bumpless (switching, then required), and the sensor (sensor_bias, sensor_noise [rad],
+    sensor_seed, sensor_delay [steps]; the law behind a SensedLaw if any is given)."""
     p = parameters or {}
     tau_max = float(p["tau_max"]) if p.get("anti_windup") else None
+    law: ControlLaw
     if controller != "switching":
-        return SampledController(tables[controller], h, tau_max, int(p.get("schedule", 0)) == 1)
-    return SwitchedController(
-        tables["hinf_slewing"],
-        tables["hinf_pointing"],
-        h,
-        float(p["rho_switch"]),
-        float(p["rho_hysteresis"]),
-        bool(p.get("bumpless", True)),
-        tau_max,
+        law = SampledController(tables[controller], h, tau_max, int(p.get("schedule", 0)) == 1)
+    else:
+        law = SwitchedController(
+            tables["hinf_slewing"],
+            tables["hinf_pointing"],
+            h,
+            float(p["rho_switch"]),
+            float(p["rho_hysteresis"]),
+            bool(p.get("bumpless", True)),
+            tau_max,
+        )
+    sensor = {k: p[k] for k in SENSOR_PARAMETERS if k in p}
+    if not sensor:
+        return law
+    return SensedLaw(
+        law,
+        float(sensor.get("sensor_bias", 0.0)),
+        float(sensor.get("sensor_noise", 0.0)),
+        int(sensor.get("sensor_seed", 0)),
+        int(sensor.get("sensor_delay", 0)),
     )

@@ -20,6 +20,12 @@ and controller parameters in SI under their FMU names)::
     disturbance_scale = 1.6        # also disturbance_sign (+1 as printed, -1 opposing the
                                    # slew), J, tau_max, tau_d0, tau_d1, theta0, omega0
 
+    [sensor]                       # the attitude sensor in front of every controller
+    bias_deg = 0.0                 # constant error [deg]
+    noise_deg = 0.0                # standard deviation of the white noise per sample [deg]
+    seed = 0                       # of the noise (0 to 2147483647)
+    delay_steps = 0                # measurement delay [communication steps] (0 to 1000)
+
     [controller_parameters.switching]
     rho_switch = 0.35              # controller FMU parameters [SI], by FMU variable name
                                    # (numbers or true/false), e.g. lpv.schedule = 1
@@ -44,7 +50,14 @@ import numpy as np
 
 from ..design.plant import MagLevPlant
 from ..errors import ParameterError, ScenarioError
-from ..interface import CONTROLLER_FMUS, PAPER_RAMP, PLANT_INITIAL_STATE
+from ..interface import (
+    CONTROLLER_FMUS,
+    MAX_SENSOR_DELAY,
+    MAX_SENSOR_SEED,
+    PAPER_RAMP,
+    PLANT_INITIAL_STATE,
+    SENSOR_PARAMETERS,
+)
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 """The shipped scenario files."""
@@ -62,8 +75,11 @@ TOP_KEYS = (
     "anti_windup",
     "reference",
     "plant",
+    "sensor",
     "controller_parameters",
 )
+SENSOR_KEYS = ("bias_deg", "noise_deg", "seed", "delay_steps")
+"""[sensor] keys, in the order of interface.SENSOR_PARAMETERS (the controller FMU parameters)."""
 REFERENCE_KEYS = ("profile", "start_time_s", "rate_deg_s", "start_deg", "final_deg")
 PLANT_CONSTANTS = tuple(f.name for f in dataclasses.fields(MagLevPlant))
 PLANT_KEYS = (*PLANT_CONSTANTS, *PLANT_INITIAL_STATE)
@@ -123,6 +139,7 @@ class Scenario:
     stop_time: float = 600.0  # [s]
     step: float = 0.1  # [s]
     plant: dict[str, float] = field(default_factory=dict)  # MagLevPlant.fmu parameters [SI]
+    sensor: dict[str, float | int] = field(default_factory=dict)  # [sensor] keys as in a file
     controller_parameters: dict[str, dict[str, float | bool]] = field(default_factory=dict)
     description: str = ""
     anti_windup: bool = False  # the anti-windup of every controller FMU
@@ -169,12 +186,20 @@ class Scenario:
         """All MagLevPlant.fmu parameters for this scenario [SI]."""
         return {**self.plant_model().to_dict(), "theta0": self.theta0, "omega0": self.omega0}
 
+    def sensor_parameters(self) -> dict[str, float | int]:
+        """The [sensor] keys given, as controller FMU parameters (rad, steps)."""
+        fmu = dict(zip(SENSOR_KEYS, SENSOR_PARAMETERS, strict=True))
+        return {
+            fmu[k]: math.radians(v) if k.endswith("_deg") else v for k, v in self.sensor.items()
+        }
+
     def controller_fmu_parameters(self, controller: str) -> dict[str, float | bool]:
-        """The parameters of `controller`'s FMU [SI]: the plant's tau_max, anti_windup, then the
-        scenario's own controller_parameters."""
+        """The parameters of `controller`'s FMU [SI]: the plant's tau_max, anti_windup, the
+        sensor, then the scenario's own controller_parameters."""
         return {
             "tau_max": self.plant_model().tau_max,
             "anti_windup": self.anti_windup,
+            **self.sensor_parameters(),
             **self.controller_parameters.get(controller, {}),
         }
 
@@ -188,6 +213,7 @@ class Scenario:
             "anti_windup": self.anti_windup,
             "reference": self.reference.to_toml(),
             "plant": dict(self.plant),
+            "sensor": dict(self.sensor),
             "controller_parameters": {c: dict(p) for c, p in self.controller_parameters.items()},
         }
 
@@ -195,7 +221,7 @@ class Scenario:
         """A copy with scenario-file keys replaced and validated like a file.
 
         Keys as in a scenario file (stop_time_s, step_s, controllers, description); the tables
-        reference, plant and controller_parameters are merged key by key. Example:
+        reference, plant, sensor and controller_parameters are merged key by key. Example:
         ``s.with_overrides(stop_time_s=60, plant={"disturbance_scale": 1.6})``.
         """
         d = self.to_toml()
@@ -204,7 +230,7 @@ class Scenario:
                 raise ScenarioError(
                     f"{self.name}: unknown override {key!r}: allowed {', '.join(TOP_KEYS)}"
                 )
-            if key in ("reference", "plant") and isinstance(value, dict):
+            if key in ("reference", "plant", "sensor") and isinstance(value, dict):
                 d[key] = {**d[key], **value}
             elif key == "controller_parameters" and isinstance(value, dict):
                 merged = dict(d[key])
@@ -259,6 +285,29 @@ def _table(source: str, key: str, value: object) -> dict:
     if not isinstance(value, dict):
         _fail(source, key, value, "a table")
     return value
+
+
+def _integer(source: str, key: str, value: object, low: int, high: int) -> int:
+    if not (isinstance(value, int) and not isinstance(value, bool) and low <= value <= high):
+        _fail(source, key, value, f"an integer in [{low}, {high}]")
+    return value
+
+
+def _sensor(source: str, d: dict) -> dict[str, float | int]:
+    _check_keys(source, "sensor", d, SENSOR_KEYS)
+    sensor: dict[str, float | int] = {}
+    for key, value in d.items():
+        if key == "seed":
+            sensor[key] = _integer(source, "sensor.seed", value, 0, MAX_SENSOR_SEED)
+        elif key == "delay_steps":
+            sensor[key] = _integer(source, "sensor.delay_steps", value, 0, MAX_SENSOR_DELAY)
+        else:
+            sensor[key] = x = _number(source, f"sensor.{key}", value)
+            if key == "noise_deg" and x < 0:
+                _fail(source, "sensor.noise_deg", x, "a finite number >= 0")
+            if abs(x) > MAX_ANGLE_DEG:
+                _fail(source, f"sensor.{key}", x, f"|{key}| <= {MAX_ANGLE_DEG:g}")
+    return sensor
 
 
 def _reference(source: str, d: dict) -> Reference:
@@ -328,6 +377,7 @@ def parse_scenario(d: dict, name: str, source: str = "<scenario>") -> Scenario:
     for key, limit in (("theta0", math.radians(MAX_ANGLE_DEG)), ("omega0", MAX_RATE_RAD_S)):
         if abs(plant.get(key, 0.0)) > limit:
             _fail(source, f"plant.{key}", plant[key], f"|{key}| <= {limit:g} (SI)")
+    sensor = _sensor(source, _table(source, "sensor", d.get("sensor", {})))
     params = _table(source, "controller_parameters", d.get("controller_parameters", {}))
     _check_keys(source, "controller_parameters", params, tuple(CONTROLLER_FMUS))
     params = {
@@ -352,6 +402,7 @@ def parse_scenario(d: dict, name: str, source: str = "<scenario>") -> Scenario:
         stop_time=stop,
         step=step,
         plant=plant,
+        sensor=sensor,
         controller_parameters=params,
         anti_windup=_bool(source, "anti_windup", d.get("anti_windup", DEFAULTS.anti_windup)),
         description=str(d.get("description", "")),

@@ -14,10 +14,18 @@ frozen for a step whose new output would exceed tau_max and whose change of that
 output further out: x⁺ ← x⁺ − Π (x⁺ − x) when |C x⁺ + D e| > tau_max and
 (C Π (x⁺ − x))·(C x⁺ + D e) > 0. It needs only A, C and tau_max and is a no-op while the torque
 stays inside the limit. The controllers' near-integrators (the W_e pole at ω_B·ε) are that mode.
+
+Sensor model (parameters sensor_*, all zero by default: the controllers see the theta input as it
+is). The controller uses the measured attitude θ_m in place of θ, in e and in ρ:
+θ_m(j) = θ(t_j−d) + sensor_bias + sensor_noise·n_j for the j-th doStep (j = 0, 1, …), with
+d = sensor_delay communication steps (θ(t_i) for i < 0: the θ input at the end of
+initialization) and n_j white N(0, 1) noise from sensor_seed (numerics.standard_normal). The
+initial outputs use θ_m = θ + sensor_bias.
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 from typing import Any, ClassVar
@@ -25,8 +33,11 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .base import SlaveBase
-from .numerics import ControllerData, attitude_error
+from .numerics import ControllerData, attitude_error, standard_normal
 from .variables import Var
+
+MAX_SENSOR_DELAY = 1000  # [communication steps]
+MAX_SENSOR_SEED = 2**31 - 1  # an FMI Integer
 
 CONTROLLER_IO = (
     Var("theta_ref", "input", "Reference attitude", "rad"),
@@ -57,6 +68,30 @@ CONTROLLER_IO = (
     ),
     # start value from resources/parameters.json: the plant's thruster limit
     Var("tau_max", "parameter", "Thruster torque limit seen by the anti-windup", "N.m", None),
+    Var("sensor_bias", "parameter", "Constant error of the measured attitude", "rad", 0.0),
+    Var(
+        "sensor_noise",
+        "parameter",
+        "Standard deviation of the white Gaussian noise on each attitude sample",
+        "rad",
+        0.0,
+    ),
+    Var(
+        "sensor_seed",
+        "parameter",
+        f"Seed of the sensor noise (0 to {MAX_SENSOR_SEED})",
+        None,
+        0,
+        kind=int,
+    ),
+    Var(
+        "sensor_delay",
+        "parameter",
+        f"Delay of the measured attitude in communication steps (0 to {MAX_SENSOR_DELAY})",
+        None,
+        0,
+        kind=int,
+    ),
 )
 
 
@@ -78,15 +113,31 @@ class ControllerSlave(SlaveBase):
         if not self._tables:
             raise ValueError(f"{type(self).__name__}: no controller file")
 
-    def _error(self) -> tuple[float, float]:
-        """(e, unclipped ρ) from the current inputs [rad]; ρ from the measured θ."""
-        return self.theta_ref - self.theta, attitude_error(self.theta, self.theta_final)
+    def _error(self, theta_m: float) -> tuple[float, float]:
+        """(e, unclipped ρ) [rad] from the inputs and the measured attitude θ_m [rad]."""
+        return self.theta_ref - theta_m, attitude_error(theta_m, self.theta_final)
+
+    def _initial_measurement(self) -> float:
+        """θ_m [rad] in initialization (no noise); starts the delay line with the θ input."""
+        delay = min(max(self.sensor_delay, 0), MAX_SENSOR_DELAY)  # a bad value is a _problem
+        self._sensor_line = collections.deque([self.theta] * (delay + 1), maxlen=delay + 1)
+        self._sensor_sample = 0
+        return self.theta + self.sensor_bias
+
+    def _measure(self) -> float:
+        """θ_m [rad] for this doStep: the delayed θ input plus bias and noise (module docstring)."""
+        self._sensor_line.append(self.theta)
+        theta_m = self._sensor_line[0] + self.sensor_bias
+        if self.sensor_noise != 0.0:
+            theta_m += self.sensor_noise * standard_normal(self.sensor_seed, self._sensor_sample)
+        self._sensor_sample += 1
+        return theta_m
 
     def _active(self) -> int:
         return 0
 
     def _initialize(self) -> None:
-        e, rho = self._error()
+        e, rho = self._error(self._initial_measurement())
         self._x = [np.zeros(t.order) for t in self._tables]
         table = self._tables[self._active()]
         _, _, c, d = table.at(rho)
@@ -100,6 +151,14 @@ class ControllerSlave(SlaveBase):
         problems = super()._problems()
         if not self.tau_max > 0:
             problems.append(f"parameter tau_max = {self.tau_max!r} must be > 0")
+        if not self.sensor_noise >= 0:
+            problems.append(f"parameter sensor_noise = {self.sensor_noise!r} must be >= 0")
+        if not 0 <= self.sensor_seed <= MAX_SENSOR_SEED:
+            seed = self.sensor_seed
+            problems.append(f"parameter sensor_seed = {seed!r} must be in [0, {MAX_SENSOR_SEED}]")
+        if not 0 <= self.sensor_delay <= MAX_SENSOR_DELAY:
+            d = self.sensor_delay
+            problems.append(f"parameter sensor_delay = {d!r} must be in [0, {MAX_SENSOR_DELAY}]")
         return problems
 
     def _advance(self, k: int, e: float, rho: float, h: float) -> None:
@@ -120,18 +179,30 @@ class ControllerSlave(SlaveBase):
         self._x[k], self._tau, self._rho = x, tau, table.clip(rho)
 
     def _step(self, t: float, h: float) -> None:
-        e, rho = self._error()
+        e, rho = self._error(self._measure())
         self._advance(0, e, rho, h)
 
     def _internal_state(self) -> dict[str, Any]:
-        return {"x": [x.tolist() for x in self._x], "tau": self._tau, "rho": self._rho}
+        return {
+            "x": [x.tolist() for x in self._x],
+            "tau": self._tau,
+            "rho": self._rho,
+            "sensor_line": list(self._sensor_line),
+            "sensor_sample": self._sensor_sample,
+        }
 
     def _restore_internal_state(self, state: dict[str, Any]) -> None:
         x = [
             np.array(xi, dtype=float).reshape(t.order)
             for xi, t in zip(state["x"], self._tables, strict=True)
         ]
+        line = [float(v) for v in state["sensor_line"]]
+        if not 1 <= len(line) <= MAX_SENSOR_DELAY + 1:
+            raise ValueError(f"sensor_line has {len(line)} samples")
+        sample = int(state["sensor_sample"])
         self._x, self._tau, self._rho = x, float(state["tau"]), float(state["rho"])
+        self._sensor_line = collections.deque(line, maxlen=len(line))
+        self._sensor_sample = sample
 
 
 class LpvControllerSlave(ControllerSlave):
@@ -159,9 +230,9 @@ class LpvControllerSlave(ControllerSlave):
         ),
     )
 
-    def _error(self) -> tuple[float, float]:
-        source = self.theta_ref if self.schedule == self.REFERENCE else self.theta
-        return self.theta_ref - self.theta, attitude_error(source, self.theta_final)
+    def _error(self, theta_m: float) -> tuple[float, float]:
+        source = self.theta_ref if self.schedule == self.REFERENCE else theta_m
+        return self.theta_ref - theta_m, attitude_error(source, self.theta_final)
 
     def _problems(self) -> list[str]:
         problems = super()._problems()
@@ -236,7 +307,7 @@ class SwitchingControllerSlave(ControllerSlave):
         return self._mode
 
     def _initialize(self) -> None:
-        _, rho = self._error()
+        _, rho = self._error(self._initial_measurement())
         self._mode = self.POINTING if rho < self.rho_switch else self.SLEWING
         super()._initialize()
 
@@ -252,7 +323,7 @@ class SwitchingControllerSlave(ControllerSlave):
         return problems
 
     def _step(self, t: float, h: float) -> None:
-        e, rho = self._error()
+        e, rho = self._error(self._measure())
         mode = self._mode
         if mode == self.SLEWING and rho < self.rho_switch:
             mode = self.POINTING

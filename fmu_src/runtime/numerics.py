@@ -86,6 +86,30 @@ def slow_mode_projector(a: np.ndarray) -> np.ndarray:
     return np.outer(vecs[:, i], w).real
 
 
+_GAMMA = 0x9E3779B97F4A7C15  # splitmix64's increment (2^64 / golden ratio)
+_MASK64 = (1 << 64) - 1
+
+
+def _splitmix64(z: int) -> int:
+    """splitmix64's output function (Steele, Lea & Flood 2014) on the uint64 z."""
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK64
+    return z ^ (z >> 31)
+
+
+def _uniform(seed: int, m: int) -> float:
+    """Output m of the splitmix64 stream seeded with `seed`, as a double in (0, 1)."""
+    return ((_splitmix64((seed + m * _GAMMA) & _MASK64) >> 11) + 0.5) * 2.0**-53
+
+
+def standard_normal(seed: int, j: int) -> float:
+    """Sample j = 0, 1, … of white N(0, 1) noise from `seed`: Box–Muller on outputs 2j+1 and
+    2j+2 of splitmix64. Counter-based (a function of seed and j only), so that an FMU state needs
+    only j, and simple enough to give the same numbers in C."""
+    radius = math.sqrt(-2.0 * math.log(_uniform(seed, 2 * j + 1)))
+    return radius * math.cos(2.0 * math.pi * _uniform(seed, 2 * j + 2))
+
+
 def attitude_error(theta: float, theta_final: float) -> float:
     """ρ = |θ − θ_final| wrapped to [0, π] [rad]."""
     d = math.fmod(abs(theta - theta_final), 2.0 * math.pi)

@@ -38,6 +38,11 @@ PLANT_INPUTS = ("tau_cmd",)  # [N·m]
 PLANT_OUTPUTS = ("theta", "omega", "tau_applied", "tau_dist")  # [rad], [rad/s], [N·m], [N·m]
 REFERENCE_OUTPUTS = ("theta_ref", "theta_final")  # [rad]
 PLANT_INITIAL_STATE = ("theta0", "omega0")  # plant FMU parameters besides the plant constants
+SENSOR_PARAMETERS = ("sensor_bias", "sensor_noise", "sensor_seed", "sensor_delay")
+"""The attitude sensor in every controller FMU: bias and noise standard deviation [rad], noise
+seed, delay [communication steps]; all 0 by default (the controller sees θ as it is)."""
+MAX_SENSOR_SEED = 2**31 - 1  # an FMI Integer
+MAX_SENSOR_DELAY = 1000  # [communication steps]
 
 PAPER_RAMP = {
     "t_start": 20.0,  # [s]
