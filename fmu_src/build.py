@@ -10,14 +10,17 @@ requirements.txt (numpy). The slave classes carry the package version.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
 import math
 import sys
 import tempfile
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from xml.etree.ElementTree import Element
 
 import numpy as np
 
@@ -156,10 +159,19 @@ def fmu_specs(controllers_dir: Path) -> list[FmuSpec]:
     return specs
 
 
-def build_fmu(spec: FmuSpec, controllers_dir: Path, out_dir: Path) -> Path:
-    """Build one FMU into out_dir/<name>.fmu and return its path."""
-    from pythonfmu import FmuBuilder
+@dataclass(frozen=True)
+class Staged:
+    """A pythonfmu FMU's files staged in a folder: the slave script, the runtime package (under
+    its unique name) and the resources."""
 
+    script: Path
+    package: str
+    module: str
+    resources: dict[str, bytes]
+
+
+def stage_fmu(spec: FmuSpec, controllers_dir: Path, stage: Path) -> Staged:
+    """Write the slave script, the runtime package and the resources of `spec` into `stage`."""
     resources = {
         "parameters.json": json.dumps(spec.parameters, indent=1).encode(),
         "requirements.txt": REQUIREMENTS.encode(),
@@ -171,50 +183,91 @@ def build_fmu(spec: FmuSpec, controllers_dir: Path, out_dir: Path) -> Path:
         digest.update(name.encode() + b"\0" + data)
     tag = digest.hexdigest()[:12]
     package, module = f"maglev_rt_{tag}", f"{spec.name}_{tag}"
+    (stage / package).mkdir()
+    for name, data in runtime.items():
+        (stage / package / name).write_bytes(data)
+    for name, data in resources.items():
+        (stage / name).write_bytes(data)
+    script = stage / f"{module}.py"
+    script.write_text(
+        SCRIPT_TEMPLATE.format(
+            name=spec.name,
+            package=package,
+            module=spec.slave.split(".")[0],
+            slave=spec.slave.split(".")[1],
+            description=spec.description,
+            files=spec.controller_files,
+            version=package_version(),
+        )
+    )
+    return Staged(script, package, module, resources)
+
+
+@contextlib.contextmanager
+def staged_fmu(spec: FmuSpec, controllers_dir: Path) -> Iterator[Staged]:
+    """stage_fmu in a temporary folder; on exit the folder is deleted and the slave modules
+    pythonfmu imported into this process are forgotten (so that loading the FMU later in this
+    process imports the FMU's own copy)."""
+    saved_path = list(sys.path)
+    with tempfile.TemporaryDirectory(prefix="maglev_fmu_") as tmp:
+        staged = stage_fmu(spec, controllers_dir, Path(tmp))
+        try:
+            yield staged
+        finally:
+            sys.path[:] = saved_path
+            for key in [
+                k for k in sys.modules if k == staged.module or k.split(".")[0] == staged.package
+            ]:
+                del sys.modules[key]
+
+
+def model_description(spec: FmuSpec, controllers_dir: Path) -> Element:
+    """The modelDescription of the pythonfmu FMU of `spec` (the slave's own to_xml, as
+    FmuBuilder writes it), without building the FMU: the native FMUs describe themselves
+    with it."""
+    from pythonfmu.builder import get_model_description
+
+    with staged_fmu(spec, controllers_dir) as staged:
+        _, xml = get_model_description(staged.script, staged.module, spec.name)
+    return xml
+
+
+def build_fmu(spec: FmuSpec, controllers_dir: Path, out_dir: Path) -> Path:
+    """Build one pythonfmu FMU into out_dir/<name>.fmu and return its path."""
+    from pythonfmu import FmuBuilder
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    saved_path = list(sys.path)
-    with tempfile.TemporaryDirectory(prefix="maglev_fmu_") as tmp:
-        stage = Path(tmp)
-        (stage / package).mkdir()
-        for name, data in runtime.items():
-            (stage / package / name).write_bytes(data)
-        for name, data in resources.items():
-            (stage / name).write_bytes(data)
-        script = stage / f"{module}.py"
-        script.write_text(
-            SCRIPT_TEMPLATE.format(
-                name=spec.name,
-                package=package,
-                module=spec.slave.split(".")[0],
-                slave=spec.slave.split(".")[1],
-                description=spec.description,
-                files=spec.controller_files,
-                version=package_version(),
-            )
+    with staged_fmu(spec, controllers_dir) as staged:
+        stage = staged.script.parent
+        path = FmuBuilder.build_FMU(
+            staged.script,
+            dest=out_dir / f"{spec.name}.fmu",
+            project_files=[stage / staged.package, *(stage / n for n in staged.resources)],
         )
-        try:
-            path = FmuBuilder.build_FMU(
-                script,
-                dest=out_dir / f"{spec.name}.fmu",
-                project_files=[stage / package, *(stage / name for name in resources)],
-            )
-        finally:
-            # the builder imports the slave into this process: forget it so that loading the
-            # FMU later in this process imports the FMU's own copy
-            sys.path[:] = saved_path
-            for key in [k for k in sys.modules if k == module or k.split(".")[0] == package]:
-                del sys.modules[key]
     return Path(path)
 
 
-def build_fmus(controllers_dir: Path, out_dir: Path) -> dict[str, Path]:
+KINDS = ("pythonfmu", "native")
+"""FMU kinds: pythonfmu (the default; the runtime package in an embedded Python) or native (the
+same FMUs in C, fmu_src/native)."""
+
+
+def build_fmus(
+    controllers_dir: Path,
+    out_dir: Path,
+    kind: str = "pythonfmu",
+    platforms: Iterable[str] | None = None,
+) -> dict[str, Path]:
     """Build every FMU from the controller JSON files in `controllers_dir` into `out_dir`.
 
-    Returns {model name: .fmu path}. LpvController is skipped (with a message) if lpv.json is
-    missing; the H∞ controller files are required.
+    kind: "pythonfmu" (default) or "native" (C; `platforms`: the binaries to build, default
+    every platform whose compiler is available, see native.compiler). Returns {model name:
+    .fmu path}. LpvController is skipped (with a message) if lpv.json is missing; the H∞
+    controller files are required.
     """
+    if kind not in KINDS:
+        raise ParameterError(f"kind {kind!r} is invalid: allowed {', '.join(KINDS)}")
     controllers_dir, out_dir = Path(controllers_dir), Path(out_dir)
     specs = fmu_specs(controllers_dir)
     files = sorted({f for s in specs for f in s.controller_files})
@@ -227,6 +280,10 @@ def build_fmus(controllers_dir: Path, out_dir: Path) -> dict[str, Path]:
             LPV_FILE,
             controllers_dir,
         )
+    if kind == "native":
+        from .native.fmu import build_native_fmus
+
+        return build_native_fmus(specs, controllers_dir, out_dir, platforms)
     built = {}
     for spec in specs:
         built[spec.name] = build_fmu(spec, controllers_dir, out_dir)

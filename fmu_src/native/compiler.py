@@ -1,0 +1,89 @@
+"""The compiler driver of the native FMUs: linux64 with the system C compiler, win64 and darwin64
+cross-compiled with Zig (`python -m ziglang cc`, the optional extra `maglev-lpv[native]`)."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import platform as host
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from ...errors import FmuError
+
+PLATFORMS = ("linux64", "win64", "darwin64")
+"""FMI 2.0 binary folders the builder can produce."""
+ZIG_TARGETS = {"linux64": "x86_64-linux-gnu", "win64": "x86_64-windows-gnu", "darwin64": "x86_64-macos"}
+SUFFIX = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}
+FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra")
+"""-ffp-contract=off: no fused multiply-add, so that the results are those of the Python
+runtime's IEEE operations on every target."""
+
+
+@dataclass(frozen=True)
+class Toolchain:
+    """How to build one platform's binary: the compiler command (None: unavailable, see
+    `reason`)."""
+
+    platform: str
+    command: tuple[str, ...] | None
+    reason: str
+
+    @property
+    def available(self) -> bool:
+        return self.command is not None
+
+
+def _zig() -> tuple[str, ...] | None:
+    if importlib.util.find_spec("ziglang") is None:
+        return None
+    return (sys.executable, "-m", "ziglang", "cc")
+
+
+def toolchain(platform: str) -> Toolchain:
+    """The toolchain of `platform` (linux64: $CC, gcc or cc on a Linux x86_64 host, else Zig)."""
+    if platform not in PLATFORMS:
+        raise FmuError(f"platform {platform!r} is invalid: allowed {', '.join(PLATFORMS)}")
+    if platform == "linux64" and sys.platform.startswith("linux") and host.machine() == "x86_64":
+        cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
+        if cc:
+            return Toolchain(platform, (cc,), f"system C compiler {cc}")
+    zig = _zig()
+    if zig is None:
+        return Toolchain(
+            platform, None, "needs Zig: pip install 'maglev-lpv[native]' (the ziglang package)"
+        )
+    return Toolchain(platform, (*zig, "-target", ZIG_TARGETS[platform]), "Zig (ziglang)")
+
+
+def compile_binary(tool: Toolchain, sources: Path, files: list[str], model: str, out: Path) -> Path:
+    """Compile `files` (in the folder `sources`) into out/<model><suffix>; FmuError with the
+    compiler's output if it fails."""
+    if tool.command is None:
+        raise FmuError(f"cannot build {tool.platform}: {tool.reason}")
+    out.mkdir(parents=True, exist_ok=True)
+    binary = out / f"{model}{SUFFIX[tool.platform]}"
+    pic = () if tool.platform == "win64" else ("-fPIC", "-fvisibility=hidden")
+    libm = () if tool.platform == "win64" else ("-lm",)
+    command = [
+        *tool.command,
+        *FLAGS,
+        *pic,
+        "-shared",
+        "-I",
+        str(sources),
+        "-o",
+        str(binary),
+        *(str(sources / f) for f in files),
+        *libm,
+    ]
+    proc = subprocess.run(command, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise FmuError(
+            f"{tool.platform} build of {model} failed ({' '.join(command)}): "
+            f"{(proc.stderr or proc.stdout).strip()}"
+        )
+    return binary
