@@ -9,6 +9,7 @@ import platform as host
 import shutil
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -65,7 +66,14 @@ def compile_binary(tool: Toolchain, sources: Path, files: list[str], model: str,
     if tool.command is None:
         raise FmuError(f"cannot build {tool.platform}: {tool.reason}")
     out.mkdir(parents=True, exist_ok=True)
-    binary = out / f"{model}{SUFFIX[tool.platform]}"
+    name = f"{model}{SUFFIX[tool.platform]}"
+    with tempfile.TemporaryDirectory(prefix="maglev_cc_") as tmp:  # (Zig adds .pdb, .lib)
+        binary = Path(tmp) / name
+        _compile(tool, sources, files, model, binary)
+        return Path(shutil.copyfile(binary, out / name))
+
+
+def _compile(tool: Toolchain, sources: Path, files: list[str], model: str, binary: Path) -> None:
     pic = () if tool.platform == "win64" else ("-fPIC", "-fvisibility=hidden")
     libm = () if tool.platform == "win64" else ("-lm",)
     command = [
@@ -86,4 +94,3 @@ def compile_binary(tool: Toolchain, sources: Path, files: list[str], model: str,
             f"{tool.platform} build of {model} failed ({' '.join(command)}): "
             f"{(proc.stderr or proc.stdout).strip()}"
         )
-    return binary
