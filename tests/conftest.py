@@ -10,15 +10,16 @@ from pathlib import Path
 
 import pytest
 import support
-from maglev_lpv.fmu_src.build import build_fmus
+from maglev_lpv.fmu_src.build import KINDS, build_fmus
 
 
 @dataclass(frozen=True)
 class BuiltFmus:
-    """The FMU set of the session: root/controllers (support.write_controllers), root/fmus."""
+    """An FMU set of the session: root/controllers (support.write_controllers), root/fmus."""
 
     root: Path
     paths: dict[str, Path]  # model name → .fmu
+    kind: str = "pythonfmu"  # build.KINDS
 
     @property
     def folder(self) -> Path:
@@ -35,6 +36,21 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> BuiltFmus:
     root = tmp_path_factory.mktemp("fmus")
     controllers = support.write_controllers(root / "controllers")
     return BuiltFmus(root, build_fmus(controllers, root / "fmus"))
+
+
+@pytest.fixture(scope="session")
+def built_native(tmp_path_factory: pytest.TempPathFactory) -> BuiltFmus:
+    """The six native FMUs (linux64 binaries) from the same test controllers, once per session."""
+    root = tmp_path_factory.mktemp("native")
+    controllers = support.write_controllers(root / "controllers")
+    fmus = build_fmus(controllers, root / "fmus", kind="native", platforms=["linux64"])
+    return BuiltFmus(root, fmus, "native")
+
+
+@pytest.fixture(scope="session", params=KINDS)
+def built_kind(request: pytest.FixtureRequest) -> BuiltFmus:
+    """Each FMU set in turn: the tests that use it run for both kinds."""
+    return request.getfixturevalue("built" if request.param == "pythonfmu" else "built_native")
 
 
 @pytest.fixture

@@ -18,6 +18,8 @@ from fmpy.fmi2 import (
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2Real,
+    fmi2ValueReference,
 )
 from fmpy.logging import addLoggerProxy
 from maglev_lpv.cosim.interop import SIGNALS, SignalAgreement
@@ -136,6 +138,20 @@ class Fmu:
         }[v.type]
         return getter([v.valueReference])[0]
 
+    def call(self, method: str, *args: object) -> int:
+        """An fmpy FMU2Slave method; returns the FMI status (0 ok, 2 discard, 3 error, ...)."""
+        try:
+            getattr(self.fmu, method)(*args)
+        except FMICallException as exc:
+            return exc.status
+        return 0
+
+    def get_real_status(self, vrs: list[int]) -> tuple[int, list[float]]:
+        """fmi2GetReal without fmpy's status check: (status, values)."""
+        refs, values = (fmi2ValueReference * len(vrs))(*vrs), (fmi2Real * len(vrs))()
+        status = self.fmu.dll.fmi2GetReal(self.fmu.component, refs, len(vrs), values)
+        return status, list(values)
+
     def step(self, t: float, h: float) -> int:
         """fmi2DoStep; returns the FMI status (0 ok, 2 discard, ...)."""
         try:
@@ -149,7 +165,7 @@ class Fmu:
         return [m for s, m in self.messages if s >= 3]
 
     def close(self) -> None:
-        self.fmu.terminate()
+        self.call("terminate")  # (refused by a native FMU a test already terminated)
         self.fmu.freeInstance()
         shutil.rmtree(self.unzipped, ignore_errors=True)
 
@@ -160,6 +176,15 @@ def ecos_available() -> bool:
     except (ImportError, OSError):  # OSError: libtbb12 missing (see .ci/setup)
         return False
     return True
+
+
+OK, DISCARD, ERROR = 0, 2, 3  # fmi2Status
+REFUSED_STEP = {"pythonfmu": DISCARD, "native": ERROR}
+"""Status of a doStep illegal in the current phase: pythonfmu 0.7 cannot return fmi2Error (see
+the runtime's pythonfmu_fixes), the native FMUs do."""
+REFUSED_CALL = {"pythonfmu": OK, "native": ERROR}
+"""Status of any other refused call (illegal in the phase, invalid value reference, setting an
+output or a fixed parameter after initialization): fmi2OK with a logged error for pythonfmu."""
 
 
 RAMPS = ("paper_ramp_nominal", "paper_ramp_1p6")

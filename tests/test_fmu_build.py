@@ -20,9 +20,9 @@ from maglev_lpv.errors import ParameterError
 
 
 @pytest.fixture(scope="session")
-def fmus(built):
-    """{model name: .fmu path} of the session's six FMUs."""
-    return built.paths
+def fmus(built_kind):
+    """{model name: .fmu path} of the session's six FMUs of each kind."""
+    return built_kind.paths
 
 
 FMI2_XSD = Path(fmpy.__file__).parent / "schema" / "fmi2" / "fmi2ModelDescription.xsd"
@@ -89,8 +89,9 @@ def test_controller_io(fmus: dict[str, Path]) -> None:
         }
 
 
-def test_resources_and_unique_module_names(fmus: dict[str, Path]) -> None:
+def test_resources_and_unique_module_names(built) -> None:
     modules, packages = set(), set()
+    fmus = built.paths  # pythonfmu
     for name, path in fmus.items():
         with zipfile.ZipFile(path) as zf:
             files = set(zf.namelist())
@@ -154,11 +155,11 @@ def test_build_leaves_no_slave_modules_in_the_process(tmp_path: Path) -> None:
     assert not [m for m in sys.modules if tag in m]
 
 
-def test_rebuild_is_reproducible_in_module_names(tmp_path: Path, fmus: dict[str, Path]) -> None:
+def test_rebuild_is_reproducible_in_module_names(tmp_path: Path, built) -> None:
     controllers = write_controllers(tmp_path / "c")
     spec = next(s for s in fmu_specs(controllers) if s.name == "MagLevPlant")
     again = build_fmu(spec, controllers, tmp_path / "f")
-    with zipfile.ZipFile(again) as a, zipfile.ZipFile(fmus["MagLevPlant"]) as b:
+    with zipfile.ZipFile(again) as a, zipfile.ZipFile(built.paths["MagLevPlant"]) as b:
         assert a.read("resources/slavemodule.txt") == b.read("resources/slavemodule.txt")
 
 
@@ -175,3 +176,42 @@ def test_runtime_imports_only_numpy_and_the_standard_library() -> None:
             else:
                 continue
             assert roots <= allowed, (path.name, roots)
+
+
+BLANKS_IGNORED = etree.XMLParser(remove_blank_text=True)
+
+
+def _description(path: Path) -> etree._Element:
+    """The modelDescription of an FMU without what differs by kind or build (the GUID, the
+    generation tool and time, the execution tool and the source files)."""
+    with zipfile.ZipFile(path) as zf:
+        root = etree.fromstring(zf.read("modelDescription.xml"), BLANKS_IGNORED)
+    for key in ("guid", "generationTool", "generationDateAndTime"):
+        del root.attrib[key]
+    cosim = root.find("CoSimulation")
+    del cosim.attrib["needsExecutionTool"]
+    for files in cosim.findall("SourceFiles"):
+        cosim.remove(files)
+    return root
+
+
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_native_model_description_is_the_pythonfmu_one(built, built_native, name: str) -> None:
+    native, python = (_description(b.paths[name]) for b in (built_native, built))
+    assert etree.tostring(native) == etree.tostring(python)
+    md = read_model_description(str(built_native.paths[name]))
+    assert not md.coSimulation.needsExecutionTool
+    assert "(native C)" in md.generationTool
+
+
+@pytest.mark.parametrize("name", ALL_FMUS)
+def test_native_fmu_ships_its_sources_and_controller_data(built_native, name: str) -> None:
+    md = read_model_description(str(built_native.paths[name]))
+    files = md.buildConfigurations[0].sourceFileSets[0].sourceFiles
+    with zipfile.ZipFile(built_native.paths[name]) as zf:
+        names = set(zf.namelist())
+        header = zf.read("sources/model_data.h").decode()
+    assert files and all(f"sources/{f}" in names for f in files)
+    assert {"sources/fmi2Functions.h", f"binaries/linux64/{name}.so"} <= names
+    assert f'MODEL_GUID "{md.guid}"' in header
+    assert not any(n.startswith("resources/maglev_rt_") for n in names)  # no Python runtime

@@ -13,9 +13,9 @@ from support import LPV_RHO, Fmu, lead_lag, lead_lag_lag, lpv_systems, table
 
 
 @pytest.fixture(scope="session")
-def fmus(built):
-    """{model name: .fmu path} of the session's six FMUs."""
-    return built.paths
+def fmus(built_kind):
+    """{model name: .fmu path} of the session's six FMUs of each kind."""
+    return built_kind.paths
 
 
 Inputs = Callable[[float], dict[str, float]]

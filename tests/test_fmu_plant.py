@@ -13,9 +13,9 @@ from support import Fmu
 
 
 @pytest.fixture(scope="session")
-def fmus(built):
-    """{model name: .fmu path} of the session's six FMUs."""
-    return built.paths
+def fmus(built_kind):
+    """{model name: .fmu path} of the session's six FMUs of each kind."""
+    return built_kind.paths
 
 
 TAU_MAX = NOMINAL_PLANT.tau_max

@@ -8,13 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import ALL_FMUS, Fmu
+from support import ALL_FMUS, REFUSED_CALL, Fmu
 
 
 @pytest.fixture(scope="session")
-def fmus(built):
-    """{model name: .fmu path} of the session's six FMUs."""
-    return built.paths
+def fmus(built_kind):
+    """{model name: .fmu path} of the session's six FMUs of each kind."""
+    return built_kind.paths
 
 
 DISCARD = 2
@@ -226,14 +226,19 @@ def test_bad_communication_step_is_discarded(
     assert f.step(0.0, H) == 0
 
 
-def test_misuse_is_logged_never_raised_into_the_host(fmus: dict[str, Path], open_fmu) -> None:
-    f: Fmu = open_fmu(fmus["LpvController"]).init()
-    assert np.isnan(f.fmu.getReal([999])[0])  # unknown value reference
-    f.set(tau_cmd=1.0)  # an output
+def test_misuse_is_logged_never_raised_into_the_host(built_kind, open_fmu) -> None:
+    f: Fmu = open_fmu(built_kind.paths["LpvController"]).init()
+    refused = REFUSED_CALL[built_kind.kind]
+    status, values = f.get_real_status([999])  # unknown value reference
+    assert status == refused and np.isnan(values[0])
+    assert f.call("setReal", [f.vars["tau_cmd"].valueReference], [1.0]) == refused  # an output
     f.fmu.setReal([f.vars["theta"].valueReference], [0.2])
-    garbage = f.fmu.deSerializeFMUstate(b"not a state")
-    f.fmu.setFMUstate(garbage)
-    f.fmu.freeFMUstate(garbage)
+    if built_kind.kind == "native":  # the bytes are refused at once
+        assert f.call("deSerializeFMUstate", b"not a state") == refused
+    else:  # pythonfmu returns a state that setFMUstate refuses
+        garbage = f.fmu.deSerializeFMUstate(b"not a state")
+        f.fmu.setFMUstate(garbage)
+        f.fmu.freeFMUstate(garbage)
     errors = " | ".join(f.errors())
     assert "getReal: value reference 999 is unknown" in errors
     assert "cannot set output 'tau_cmd'" in errors
@@ -241,11 +246,9 @@ def test_misuse_is_logged_never_raised_into_the_host(fmus: dict[str, Path], open
     assert f.step(0.0, H) == 0 and math.isfinite(f.get("tau_cmd"))
 
 
-def test_fixed_parameter_cannot_change_after_initialization(
-    fmus: dict[str, Path], open_fmu
-) -> None:
-    f = open_fmu(fmus["MagLevPlant"]).init()
-    f.set(J=1.0)
+def test_fixed_parameter_cannot_change_after_initialization(built_kind, open_fmu) -> None:
+    f = open_fmu(built_kind.paths["MagLevPlant"]).init()
+    assert f.call("setReal", [f.vars["J"].valueReference], [1.0]) == REFUSED_CALL[built_kind.kind]
     assert any("cannot set fixed parameter 'J'" in m for m in f.errors())
     f.set(disturbance_scale=2.0)  # tunable
     assert f.get("disturbance_scale") == 2.0 and f.get("J") != 1.0

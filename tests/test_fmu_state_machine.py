@@ -1,9 +1,10 @@
-"""The FMI 2.0 co-simulation state machine of the runtime, invalid value references and the
+"""The FMI 2.0 co-simulation state machine of both FMU kinds, invalid value references and the
 memory of repeated instantiate/free cycles.
 
-pythonfmu 0.7 cannot make an FMI call return fmi2Error (every Python exception becomes
-fmi2Fatal, see the runtime's pythonfmu_fixes): an illegal doStep returns fmi2Discard, the other
-illegal calls fmi2OK; each logs its reason with status fmi2Error (Fmu.errors()).
+Every refused call logs its reason with status fmi2Error (Fmu.errors()). The native FMUs return
+fmi2Error; pythonfmu 0.7 cannot (every Python exception becomes fmi2Fatal, see the runtime's
+pythonfmu_fixes): its illegal doStep returns fmi2Discard, the other refused calls fmi2OK
+(support.REFUSED_STEP, REFUSED_CALL).
 """
 
 from __future__ import annotations
@@ -16,38 +17,43 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import Fmu
+from support import DISCARD, REFUSED_CALL, REFUSED_STEP, Fmu
 
 H = 0.1
-DISCARD = 2
 
 
 @pytest.fixture(scope="module")
-def fmus(built) -> dict[str, Path]:
-    return built.paths
+def fmus(built_kind) -> dict[str, Path]:
+    return built_kind.paths
 
 
-def test_do_step_outside_step_mode_is_refused(fmus, open_fmu) -> None:
+@pytest.fixture(scope="module")
+def kind(built_kind) -> str:
+    return built_kind.kind
+
+
+def test_do_step_outside_step_mode_is_refused(fmus, kind, open_fmu) -> None:
     f: Fmu = open_fmu(fmus["MagLevPlant"], "early")
-    assert f.step(0.0, H) == DISCARD  # before initialization
+    assert f.step(0.0, H) == REFUSED_STEP[kind]  # before initialization
     f.fmu.setupExperiment(startTime=0.0)
     f.fmu.enterInitializationMode()
-    assert f.step(0.0, H) == DISCARD  # in initialization mode
+    assert f.step(0.0, H) == REFUSED_STEP[kind]  # in initialization mode
     f.fmu.exitInitializationMode()
     assert f.step(0.0, H) == 0
     f.fmu.terminate()
-    assert f.step(H, H) == DISCARD  # after terminate
+    assert f.step(H, H) == REFUSED_STEP[kind]  # after terminate
     errors = " | ".join(f.errors())
     for phase in ("instantiated", "initialization mode", "terminated"):
         assert f"doStep is illegal in {phase}: refused" in errors
 
 
-def test_lifecycle_calls_out_of_order_are_refused(fmus, open_fmu) -> None:
+def test_lifecycle_calls_out_of_order_are_refused(fmus, kind, open_fmu) -> None:
     f: Fmu = open_fmu(fmus["SlewReference"], "order")
-    f.fmu.exitInitializationMode()  # before enter
+    assert f.call("exitInitializationMode") == REFUSED_CALL[kind]  # before enter
     f.init()
-    f.fmu.setupExperiment(startTime=5.0)  # after initialization: must not move the time
-    f.fmu.enterInitializationMode()
+    # after initialization: must not move the time
+    assert f.call("setupExperiment", None, 5.0) == REFUSED_CALL[kind]
+    assert f.call("enterInitializationMode") == REFUSED_CALL[kind]
     assert f.step(0.0, H) == 0
     errors = " | ".join(f.errors())
     assert "exitInitializationMode is illegal in instantiated" in errors
@@ -82,14 +88,15 @@ def test_set_fmu_state_moves_the_time(fmus, open_fmu) -> None:
     f.fmu.freeFMUstate(state)
 
 
-def test_set_output_fixed_parameter_and_after_terminate_are_refused(fmus, open_fmu) -> None:
+def test_set_output_fixed_parameter_and_after_terminate_are_refused(fmus, kind, open_fmu) -> None:
     f: Fmu = open_fmu(fmus["MagLevPlant"], "set").init(theta0=0.1)
-    f.set(theta=0.5)  # an output
-    f.set(J=1.0)  # a fixed parameter after initialization
+    refs = {n: [f.vars[n].valueReference] for n in ("theta", "J", "tau_cmd")}
+    assert f.call("setReal", refs["theta"], [0.5]) == REFUSED_CALL[kind]  # an output
+    assert f.call("setReal", refs["J"], [1.0]) == REFUSED_CALL[kind]  # fixed, after init
     assert f.get("theta") == 0.1 and f.get("J") != 1.0
     assert f.step(0.0, H) == 0
     f.fmu.terminate()
-    f.set(tau_cmd=1e-6)  # an input, after terminate
+    assert f.call("setReal", refs["tau_cmd"], [1e-6]) == REFUSED_CALL[kind]  # after terminate
     assert f.get("tau_cmd") == 0.0
     errors = " | ".join(f.errors())
     assert "cannot set output 'theta'" in errors
@@ -97,12 +104,14 @@ def test_set_output_fixed_parameter_and_after_terminate_are_refused(fmus, open_f
     assert "cannot set 'tau_cmd' after terminate" in errors
 
 
-def test_invalid_value_reference_spoils_only_its_own_value(fmus, open_fmu) -> None:
+def test_invalid_value_reference_spoils_only_its_own_value(fmus, kind, open_fmu) -> None:
     f: Fmu = open_fmu(fmus["MagLevPlant"], "vr").init(theta0=0.1)
     theta, omega = f.vars["theta"].valueReference, f.vars["omega"].valueReference
-    values = f.fmu.getReal([theta, 999, omega])
+    status, values = f.get_real_status([theta, 999, omega])
+    assert status == REFUSED_CALL[kind]
     assert values[0] == 0.1 and math.isnan(values[1]) and values[2] == f.get("omega")
-    f.fmu.setReal([999, f.vars["tau_cmd"].valueReference], [1.0, 2e-6])
+    tau_cmd = f.vars["tau_cmd"].valueReference
+    assert f.call("setReal", [999, tau_cmd], [1.0, 2e-6]) == REFUSED_CALL[kind]
     assert f.get("tau_cmd") == 2e-6  # the valid one is set
     errors = " | ".join(f.errors())
     assert "getReal: value reference 999 is unknown: refused" in errors
@@ -111,7 +120,8 @@ def test_invalid_value_reference_spoils_only_its_own_value(fmus, open_fmu) -> No
     # (opened last: fmpy's logger proxy sends every FMU's messages to the newest logger)
     ref: Fmu = open_fmu(fmus["SlewReference"], "vr_bool").init()
     step = ref.vars["step"].valueReference  # a Boolean
-    assert math.isnan(ref.fmu.getReal([step])[0])
+    status, values = ref.get_real_status([step])
+    assert status == REFUSED_CALL[kind] and math.isnan(values[0])
     assert any(f"getReal: value reference {step} is not a Real ('step')" in m for m in ref.errors())
 
 
@@ -135,13 +145,15 @@ for path in json.loads(sys.argv[1]):  # one FMU per process (see the test)
     md = read_model_description(path)
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="leak")
+    # fmi2FreeInstance only: fmpy's freeInstance also unloads the library (dlclose), which
+    # really unloads a native binary (and the next instantiate would call into nothing)
     for _ in range(300):  # warm-up: allocator pools, caches
         fmu.instantiate()
-        fmu.freeInstance()
+        fmu.fmi2FreeInstance(fmu.component)
     before, n = rss(), int(sys.argv[2])
     for _ in range(n):
         fmu.instantiate()
-        fmu.freeInstance()
+        fmu.fmi2FreeInstance(fmu.component)
     out[path] = {"bytes_per_cycle": (rss() - before) / n, "sys_path": len(sys.path)}
 print(json.dumps(out))
 """

@@ -17,7 +17,11 @@ from ...errors import FmuError
 
 PLATFORMS = ("linux64", "win64", "darwin64")
 """FMI 2.0 binary folders the builder can produce."""
-ZIG_TARGETS = {"linux64": "x86_64-linux-gnu", "win64": "x86_64-windows-gnu", "darwin64": "x86_64-macos"}
+ZIG_TARGETS = {
+    "linux64": "x86_64-linux-gnu",
+    "win64": "x86_64-windows-gnu",
+    "darwin64": "x86_64-macos",
+}
 SUFFIX = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}
 FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra")
 """-ffp-contract=off: no fused multiply-add, so that the results are those of the Python

@@ -39,7 +39,12 @@ def build_native_fmu(
         sources = root / "sources"
         sources.mkdir()
         model = generate.model_source(spec)
-        for name in (*generate.COMMON_SOURCES, *generate.COMMON_HEADERS, f"{model}.c", f"{model}.h"):
+        for name in (
+            *generate.COMMON_SOURCES,
+            *generate.COMMON_HEADERS,
+            f"{model}.c",
+            f"{model}.h",
+        ):
             shutil.copyfile(generate.C_DIR / name, sources / name)
         for name in generate.FMI_HEADERS:
             shutil.copyfile(FMI_C_CODE / name, sources / name)
