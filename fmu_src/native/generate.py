@@ -13,6 +13,7 @@ import numpy as np
 from ...interface import PLANT_FMU, REFERENCE_FMU
 from ...metadata import package_version
 from ..build import FmuSpec, model_description
+from ..runtime.controllers import MAX_SENSOR_DELAY
 from ..runtime.numerics import ControllerData
 
 C_DIR = Path(__file__).parent / "c"
@@ -20,8 +21,6 @@ COMMON_SOURCES = ("maglev_fmu.c", "maglev_numerics.c")
 COMMON_HEADERS = ("maglev_fmu.h", "maglev_numerics.h")
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 DATA_SOURCE, DATA_HEADER = "model_data.c", "model_data.h"
-SENSOR_DELAY_MAX = 1000
-"""Largest sensor_delay [communication steps] (the sensor model's allowed range)."""
 
 
 def model_source(spec: FmuSpec) -> str:
@@ -148,7 +147,7 @@ def model_data(spec: FmuSpec, controllers_dir: Path, xml: Element) -> dict[str, 
         header += [
             f"#define NTAB {len(tables)}",
             f"#define NX_MAX {max(max(t.order for t in tables), 1)}",
-            f"#define SENSOR_DELAY_MAX {SENSOR_DELAY_MAX}",
+            f"#define SENSOR_DELAY_MAX {MAX_SENSOR_DELAY}",
             f"#define CONTROLLER_SWITCHING {int('mode' in names)}",
         ]
         entries = []

@@ -178,10 +178,10 @@ void model_problems(Instance *inst, char *out) {
         format_real(value, P(sensor_noise));
         append(out, "parameter sensor_noise = %s must be >= 0", value);
     }
-    if (I(sensor_seed) < 0)
-        append(out, "parameter sensor_seed = %d must be in 0..2147483647", I(sensor_seed));
+    if (I(sensor_seed) < 0) /* an FMI Integer: <= 2147483647 */
+        append(out, "parameter sensor_seed = %d must be in [0, 2147483647]", I(sensor_seed));
     if (I(sensor_delay) < 0 || I(sensor_delay) > SENSOR_DELAY_MAX)
-        append(out, "parameter sensor_delay = %d must be in 0..%d", I(sensor_delay),
+        append(out, "parameter sensor_delay = %d must be in [0, %d]", I(sensor_delay),
                SENSOR_DELAY_MAX);
 #endif
 }
