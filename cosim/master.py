@@ -154,6 +154,8 @@ class Slave:
         self.y_vr = (fmi2ValueReference * len(out_vr))(*out_vr)
         self.u = (fmi2Real * len(in_vr))()
         self.y = (fmi2Real * len(out_vr))()
+        # native FMUs need no execution tool (the pythonfmu ones: a Python)
+        self.kind = "pythonfmu" if self.description.coSimulation.needsExecutionTool else "native"
         self._unzip = extract(str(path))
         self.fmu = FMU2Slave(
             guid=self.description.guid,
@@ -359,6 +361,14 @@ class CoSimulation:
                     signum, f"{controller} run stopped by {by} after {done} of {n + 1} steps"
                 )
         return Trajectory(*rows.T.copy())
+
+    def kind(self, controller: str) -> str:
+        """The FMU kind (interface.FMU_KINDS) of `controller`'s loop; "mixed" if its three FMUs
+        are not all of one kind."""
+        models = (REFERENCE_FMU, CONTROLLER_FMUS[controller], PLANT_FMU)
+        with StopRequest():
+            kinds = {self.slave(m).kind for m in models}
+        return kinds.pop() if len(kinds) == 1 else "mixed"
 
     def controller_tables(self, controller: str) -> list[dict]:
         """What the controller's FMU carries in resources/ of each controller table: name, γ,

@@ -74,10 +74,12 @@ def file_sha256(path: Path) -> str:
 
 
 def provenance(scenario: Scenario, sim: CoSimulation, controller: str) -> dict:
-    """SHA-256 of the scenario and of each FMU of the loop, the package version, the UTC time."""
+    """SHA-256 of the scenario and of each FMU of the loop, the FMUs' kind, the package
+    version, the UTC time."""
     models = (REFERENCE_FMU, CONTROLLER_FMUS[controller], PLANT_FMU)
     return {
         "scenario_sha256": scenario.fingerprint,
+        "fmu_kind": sim.kind(controller),
         "fmu_sha256": {m: file_sha256(sim.fmus / f"{m}.fmu") for m in models},
         "maglev_lpv": package_version(),
         "utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),

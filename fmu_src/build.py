@@ -28,7 +28,14 @@ from ..design.analysis import feedback_poles
 from ..design.artifacts import ControllerTable, read_controller
 from ..design.plant import NOMINAL_PLANT, MagLevPlant
 from ..errors import ParameterError
-from ..interface import CONTROLLER_DATA, CONTROLLER_FMUS, PAPER_RAMP, PLANT_FMU, REFERENCE_FMU
+from ..interface import (
+    CONTROLLER_DATA,
+    CONTROLLER_FMUS,
+    FMU_KINDS,
+    PAPER_RAMP,
+    PLANT_FMU,
+    REFERENCE_FMU,
+)
 from ..metadata import package_version
 
 log = logging.getLogger(__name__)
@@ -248,11 +255,6 @@ def build_fmu(spec: FmuSpec, controllers_dir: Path, out_dir: Path) -> Path:
     return Path(path)
 
 
-KINDS = ("pythonfmu", "native")
-"""FMU kinds: pythonfmu (the default; the runtime package in an embedded Python) or native (the
-same FMUs in C, fmu_src/native)."""
-
-
 def build_fmus(
     controllers_dir: Path,
     out_dir: Path,
@@ -266,8 +268,8 @@ def build_fmus(
     .fmu path}. LpvController is skipped (with a message) if lpv.json is missing; the H∞
     controller files are required.
     """
-    if kind not in KINDS:
-        raise ParameterError(f"kind {kind!r} is invalid: allowed {', '.join(KINDS)}")
+    if kind not in FMU_KINDS:
+        raise ParameterError(f"kind {kind!r} is invalid: allowed {', '.join(FMU_KINDS)}")
     controllers_dir, out_dir = Path(controllers_dir), Path(out_dir)
     specs = fmu_specs(controllers_dir)
     files = sorted({f for s in specs for f in s.controller_files})

@@ -10,7 +10,9 @@ from pathlib import Path
 
 import pytest
 import support
-from maglev_lpv.fmu_src.build import KINDS, build_fmus
+from maglev_lpv.fmu_src.build import build_fmus
+
+from maglev_lpv.interface import FMU_KINDS
 
 
 @dataclass(frozen=True)
@@ -47,7 +49,7 @@ def built_native(tmp_path_factory: pytest.TempPathFactory) -> BuiltFmus:
     return BuiltFmus(root, fmus, "native")
 
 
-@pytest.fixture(scope="session", params=KINDS)
+@pytest.fixture(scope="session", params=FMU_KINDS)
 def built_kind(request: pytest.FixtureRequest) -> BuiltFmus:
     """Each FMU set in turn: the tests that use it run for both kinds."""
     return request.getfixturevalue("built" if request.param == "pythonfmu" else "built_native")

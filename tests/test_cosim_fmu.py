@@ -204,7 +204,8 @@ def test_simulate_command_writes_csv_and_metrics(fmus, tmp_path, capsys):
             "provenance",
         ]
         prov = e["provenance"]
-        assert set(prov) == {"scenario_sha256", "fmu_sha256", "maglev_lpv", "utc"}
+        assert set(prov) == {"scenario_sha256", "fmu_sha256", "fmu_kind", "maglev_lpv", "utc"}
+        assert prov["fmu_kind"] == "pythonfmu"
         assert prov["scenario_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
         assert set(prov["fmu_sha256"]) == {
             "SlewReference",
@@ -221,3 +222,13 @@ def test_simulate_command_writes_csv_and_metrics(fmus, tmp_path, capsys):
     assert main(["simulate", str(path), "--fmus", str(fmus / "fmus"), "--out", str(out)]) == 0
     # again: entries replaced, not duplicated
     assert len(json.loads((out / "metrics.json").read_text())) == 2
+
+
+def test_simulate_checks_and_records_the_fmu_kind(built, built_native, tmp_path, capsys):
+    (run,) = maglev_lpv.simulate(short(), built_native.folder, ["lpv"], kind="native")
+    assert run.provenance["fmu_kind"] == "native"
+    with pytest.raises(FmuError, match="the FMUs of lpv are pythonfmu, not native"):
+        maglev_lpv.simulate(short(), built.folder, ["lpv"], kind="native")
+    args = ["simulate", "step_slew", "--fmus", str(built_native.folder), "--kind", "pythonfmu"]
+    assert main([*args, "--out", str(tmp_path / "runs")]) != 0
+    assert "are native, not pythonfmu" in capsys.readouterr().err

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 from .design.settings import PAPER_DESIGN, DesignSettings, Structure
 from .errors import FmuError, ParameterError, ScenarioError
-from .interface import CONTROLLER_FMUS
+from .interface import CONTROLLER_FMUS, FMU_KINDS
 from .outputs import output_folder
 
 if TYPE_CHECKING:
@@ -95,8 +95,10 @@ def design(
     return run_design(plant, weights, settings, lpv=lpv)
 
 
-def build_fmus(design_or_controllers: Design | str | Path, out: str | Path) -> dict[str, Path]:
-    """Build the six FMI 2.0 co-simulation FMUs (pythonfmu) into the folder `out`.
+def build_fmus(
+    design_or_controllers: Design | str | Path, out: str | Path, kind: str = "pythonfmu"
+) -> dict[str, Path]:
+    """Build the six FMI 2.0 co-simulation FMUs into the folder `out`.
 
     Parameters
     ----------
@@ -106,6 +108,11 @@ def build_fmus(design_or_controllers: Design | str | Path, out: str | Path) -> d
     out : path
         Output folder; one ``<Model>.fmu`` per model. It is replaced as a whole, and only when
         every FMU has been built (a failed build leaves the previous folder as it was).
+    kind : {"pythonfmu", "native"}
+        pythonfmu (default): the Python runtime in an embedded interpreter. native: the same
+        FMUs in C with their sources (linux64 binaries with the system C compiler, win64 and
+        darwin64 with Zig if installed: ``pip install maglev-lpv[native]``); no Python needed
+        by the importer.
 
     Returns
     -------
@@ -130,7 +137,7 @@ def build_fmus(design_or_controllers: Design | str | Path, out: str | Path) -> d
         else:
             controllers = Path(design_or_controllers)
         with output_folder(Path(out), inputs=[controllers]) as new:
-            built = build(controllers, new)
+            built = build(controllers, new, kind=kind)
     return {name: Path(out) / path.name for name, path in built.items()}
 
 
@@ -147,6 +154,7 @@ def simulate(
     scenario: Scenario | str | Path,
     fmus: str | Path | Mapping[str, Path],
     controllers: Iterable[str] | None = None,
+    kind: str | None = None,
     **overrides: object,
 ) -> list[Run]:
     """Run a scenario's closed loops through the FMUs with the fmpy master (Gauss-Seidel).
@@ -160,6 +168,9 @@ def simulate(
     controllers : list of str, optional
         Controllers to run (lpv, hinf_pointing, hinf_slewing, switching); default the
         scenario's.
+    kind : {"pythonfmu", "native"}, optional
+        The FMU kind the folder must hold (FmuError otherwise); default: whichever it holds.
+        Each run's provenance records the kind.
     **overrides
         Scenario-file keys to change, validated like the file: ``stop_time_s``, ``step_s``,
         ``plant={"disturbance_scale": 1.6}``, ``reference={...}``,
@@ -190,7 +201,15 @@ def simulate(
         raise ScenarioError(
             f"controllers = {list(chosen)!r} is invalid: allowed each of {allowed} at most once"
         )
+    if kind is not None and kind not in FMU_KINDS:
+        raise FmuError(f"kind {kind!r} is invalid: allowed {', '.join(FMU_KINDS)}")
     with CoSimulation(_fmu_folder(fmus)) as sim:
+        for c in chosen if kind else ():
+            if sim.kind(c) != kind:
+                raise FmuError(
+                    f"{_fmu_folder(fmus)}: the FMUs of {c} are {sim.kind(c)}, not {kind} "
+                    f"(build them with `maglev-lpv build-fmus --kind {kind}`)"
+                )
         return run_scenario(sc, sim, chosen)
 
 

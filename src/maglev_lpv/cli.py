@@ -17,6 +17,7 @@ from pathlib import Path
 
 from .design.settings import PAPER_DESIGN, STRUCTURES
 from .errors import Interrupted, MaglevError
+from .interface import FMU_KINDS
 from .outputs import output_file, output_folder
 
 log = logging.getLogger("maglev_lpv")
@@ -36,7 +37,7 @@ def _design(args: argparse.Namespace) -> int:
 def _build_fmus(args: argparse.Namespace) -> int:
     from .api import build_fmus
 
-    build_fmus(Path(args.controllers), Path(args.out))
+    build_fmus(Path(args.controllers), Path(args.out), kind=args.kind)
     return 0
 
 
@@ -51,7 +52,7 @@ def _simulate(args: argparse.Namespace) -> int:
     with output_folder(Path(args.out), inputs=[fmus], keep=True) as tmp:
         read_metrics(tmp)  # a corrupt metrics.json is found before the runs, not after
         log.info("scenario %s: %s", scenario.name, scenario.description)
-        write_runs(simulate(scenario, fmus), tmp)
+        write_runs(simulate(scenario, fmus, kind=args.kind), tmp)
     return 0
 
 
@@ -59,7 +60,7 @@ def _paper(args: argparse.Namespace) -> int:
     from .paper.job import run_paper
 
     with output_folder(Path(args.out)) as tmp:
-        run_paper(tmp, label=str(args.out))
+        run_paper(tmp, label=str(args.out), kind=args.kind)
     return 0
 
 
@@ -123,12 +124,21 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("build-fmus", help="package plant, controllers and reference as FMUs")
     b.add_argument("--controllers", required=True, help="folder with the controller JSON files")
     b.add_argument("--out", required=True, help="output folder for the .fmu files")
+    b.add_argument(
+        "--kind",
+        choices=FMU_KINDS,
+        default="pythonfmu",
+        help="pythonfmu (default) or native (C, for Simulink, OpenModelica, real-time targets)",
+    )
     b.set_defaults(func=_build_fmus)
 
     s = sub.add_parser("simulate", help="run a scenario through the FMUs")
     s.add_argument("scenario", help="scenario TOML file or the name of a shipped scenario")
     s.add_argument("--fmus", required=True, help="folder with the .fmu files")
     s.add_argument("--out", required=True, help="output folder (CSV per run, metrics.json)")
+    s.add_argument(
+        "--kind", choices=FMU_KINDS, help="the FMU kind --fmus must hold (default: either)"
+    )
     s.set_defaults(func=_simulate)
 
     e = sub.add_parser("export-ssp", help="write one closed loop of a scenario as an SSP 1.0 file")
@@ -155,6 +165,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("paper", help="design + FMUs + the paper's scenarios, report.md")
     r.add_argument("--out", required=True, help="output folder")
+    r.add_argument(
+        "--kind", choices=FMU_KINDS, default="pythonfmu", help="the FMUs to build and run"
+    )
     r.set_defaults(func=_paper)
     return p
 

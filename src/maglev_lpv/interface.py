@@ -27,6 +27,10 @@ CONTROLLER_DATA = {
 }
 """Controller name → the controller data files `<name>.json` its FMU carries in resources/."""
 
+FMU_KINDS = ("pythonfmu", "native")
+"""FMU kinds: pythonfmu (the default: the runtime in an embedded Python interpreter) or native
+(the same FMUs in C, no execution tool: for Simulink, OpenModelica and other non-Python hosts)."""
+
 PLANT_FMU = "MagLevPlant"
 REFERENCE_FMU = "SlewReference"
 FMU_MODELS = (PLANT_FMU, *CONTROLLER_FMUS.values(), REFERENCE_FMU)

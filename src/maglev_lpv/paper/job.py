@@ -48,12 +48,18 @@ def stage(key: str, title: str, times: dict[str, float]) -> Iterator[None]:
     )
 
 
-def run_paper(out: Path, make_design: Callable[[], Any] = design, label: str | None = None) -> Path:
+def run_paper(
+    out: Path,
+    make_design: Callable[[], Any] = design,
+    label: str | None = None,
+    kind: str = "pythonfmu",
+) -> Path:
     """The paper job: the paper's design, FMUs, every shipped scenario, figures, report.md.
 
     make_design: returns the design (an object with write(out) and summary(), by default
     maglev_lpv.design() with the paper's settings); label: the output folder as the report names
-    it (default `out`; the command line writes into a temporary folder that becomes --out).
+    it (default `out`; the command line writes into a temporary folder that becomes --out);
+    kind: the FMUs to build and run (interface.FMU_KINDS), named in the report.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -63,7 +69,7 @@ def run_paper(out: Path, make_design: Callable[[], Any] = design, label: str | N
         d = make_design()
         d.write(out)
     with stage("FMUs", "FMUs", stages):
-        build_fmus(out / "controllers", out / "fmus")
+        build_fmus(out / "controllers", out / "fmus", kind=kind)
     runs: dict[tuple[str, str], Run] = {}
     first = [RAMPS[c, d] for d in DIRECTIONS for c in (NOMINAL, HIGH)]
     paths = sorted(
