@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 from maglev_lpv.cosim.scenario import SCENARIO_DIR
 from maglev_lpv.fmu_src.build import RUNTIME_DIR
+from maglev_lpv.fmu_src.native.generate import C_DIR
 
 import maglev_lpv
 
@@ -74,6 +75,10 @@ def test_wheel_holds_everything_read_at_run_time(wheel):
         assert f"maglev_lpv/cosim/scenarios/{toml.name}" in names
     for src in RUNTIME_DIR.glob("*.py"):  # the builder copies these into every FMU
         assert f"maglev_lpv/fmu_src/runtime/{src.name}" in names
+    c_sources = sorted(C_DIR.glob("*.[ch]"))  # the native builder copies these into every FMU
+    assert len(c_sources) >= 10
+    for src in c_sources:
+        assert f"maglev_lpv/fmu_src/native/c/{src.name}" in names
     for stage, folder in STAGES.items():
         for src in folder.rglob("*.py"):
             rel = src.relative_to(folder).as_posix()
