@@ -215,3 +215,22 @@ def test_native_fmu_ships_its_sources_and_controller_data(built_native, name: st
     assert {"sources/fmi2Functions.h", f"binaries/linux64/{name}.so"} <= names
     assert f'MODEL_GUID "{md.guid}"' in header
     assert not any(n.startswith("resources/maglev_rt_") for n in names)  # no Python runtime
+
+
+def test_build_fmus_command_builds_the_platforms_asked_for(built, tmp_path, capsys) -> None:
+    from maglev_lpv.cli import main
+
+    out = tmp_path / "fmus"
+    args = ["build-fmus", "--controllers", str(built.controllers), "--out", str(out)]
+    assert main([*args, "--kind", "native", "--platform", "linux64"]) == 0
+    for fmu in out.glob("*.fmu"):
+        with zipfile.ZipFile(fmu) as zf:
+            binaries = [n for n in zf.namelist() if n.startswith("binaries/")]
+        assert binaries == [f"binaries/linux64/{fmu.stem}.so"]
+    assert len(list(out.glob("*.fmu"))) == 6
+    capsys.readouterr()
+    assert main([*args, "--platform", "win64"]) == 2  # pythonfmu has no platform choice
+    assert "platforms are for kind 'native' only" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([*args, "--kind", "native", "--platform", "win32"])
+    assert "invalid choice: 'win32'" in capsys.readouterr().err

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import fmpy
 
+from ...errors import FmuError
 from ..build import FmuSpec
 from . import generate
 from .compiler import PLATFORMS, Toolchain, compile_binary, toolchain
@@ -84,8 +85,6 @@ def build_native_fmus(
         else:
             log.warning("native FMUs: skipping %s: %s", t.platform, t.reason)
     if not any(t.available for t in chosen):
-        from ...errors import FmuError
-
         raise FmuError("native FMUs: no platform can be built (no C compiler, no Zig)")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -96,7 +96,10 @@ def design(
 
 
 def build_fmus(
-    design_or_controllers: Design | str | Path, out: str | Path, kind: str = "pythonfmu"
+    design_or_controllers: Design | str | Path,
+    out: str | Path,
+    kind: str = "pythonfmu",
+    platforms: Iterable[str] | None = None,
 ) -> dict[str, Path]:
     """Build the six FMI 2.0 co-simulation FMUs into the folder `out`.
 
@@ -113,6 +116,9 @@ def build_fmus(
         FMUs in C with their sources (linux64 binaries with the system C compiler, win64 and
         darwin64 with Zig if installed: ``pip install maglev-lpv[native]``); no Python needed
         by the importer.
+    platforms : iterable of {"linux64", "win64", "darwin64"}, optional
+        native only: the binaries to build (each must have its compiler); default every
+        platform whose compiler is available, the others skipped with a message.
 
     Returns
     -------
@@ -129,6 +135,8 @@ def build_fmus(
     from .design.pipeline import Design
     from .fmu_src.build import build_fmus as build
 
+    if platforms is not None and kind != "native":
+        raise ParameterError(f"platforms are for kind 'native' only, got kind {kind!r}")
     with tempfile.TemporaryDirectory(prefix="maglev_controllers_") as tmp:
         if isinstance(design_or_controllers, Design):
             for name, table in design_or_controllers.controllers.items():
@@ -137,7 +145,7 @@ def build_fmus(
         else:
             controllers = Path(design_or_controllers)
         with output_folder(Path(out), inputs=[controllers]) as new:
-            built = build(controllers, new, kind=kind)
+            built = build(controllers, new, kind=kind, platforms=platforms)
     return {name: Path(out) / path.name for name, path in built.items()}
 
 

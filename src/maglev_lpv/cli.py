@@ -17,6 +17,7 @@ from pathlib import Path
 
 from .design.settings import PAPER_DESIGN, STRUCTURES
 from .errors import Interrupted, MaglevError
+from .fmu_src.native.compiler import PLATFORMS
 from .interface import FMU_KINDS
 from .outputs import output_file, output_folder
 
@@ -37,7 +38,7 @@ def _design(args: argparse.Namespace) -> int:
 def _build_fmus(args: argparse.Namespace) -> int:
     from .api import build_fmus
 
-    build_fmus(Path(args.controllers), Path(args.out), kind=args.kind)
+    build_fmus(Path(args.controllers), Path(args.out), kind=args.kind, platforms=args.platform)
     return 0
 
 
@@ -129,6 +130,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=FMU_KINDS,
         default="pythonfmu",
         help="pythonfmu (default) or native (C, for Simulink, OpenModelica, real-time targets)",
+    )
+    b.add_argument(
+        "--platform",
+        action="append",
+        choices=PLATFORMS,
+        help="native only, repeatable: the binaries to build (default: every platform whose "
+        "compiler is available: linux64 with gcc/cc, win64 and darwin64 with Zig)",
     )
     b.set_defaults(func=_build_fmus)
 
