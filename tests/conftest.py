@@ -12,6 +12,7 @@ import pytest
 import support
 from maglev_lpv.fmu_src.build import build_fmus
 
+import maglev_lpv
 from maglev_lpv.interface import FMU_KINDS
 
 
@@ -53,6 +54,24 @@ def built_native(tmp_path_factory: pytest.TempPathFactory) -> BuiltFmus:
 def built_kind(request: pytest.FixtureRequest) -> BuiltFmus:
     """Each FMU set in turn: the tests that use it run for both kinds."""
     return request.getfixturevalue("built" if request.param == "pythonfmu" else "built_native")
+
+
+@pytest.fixture(scope="session")
+def designed(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Folder with the real design (maglev_lpv.design(), the paper's settings: controllers/,
+    design/) and its pythonfmu FMUs (fmus/)."""
+    root = tmp_path_factory.mktemp("cosim_design")
+    design = maglev_lpv.design()
+    design.write(root)
+    maglev_lpv.build_fmus(design, root / "fmus")
+    return root
+
+
+@pytest.fixture(scope="session")
+def designed_native(designed: Path) -> Path:
+    """The native FMUs (linux64) of the real design: designed/native/."""
+    maglev_lpv.build_fmus(designed / "controllers", designed / "native", "native", ["linux64"])
+    return designed / "native"
 
 
 @pytest.fixture

@@ -83,16 +83,6 @@ def test_cosimulation_matches_the_inprocess_simulation(sim, fmus, scenario_name)
     assert_cosimulation_matches_inprocess(sim, fmus, scenario_name)
 
 
-@pytest.fixture(scope="session")
-def designed(tmp_path_factory) -> Path:
-    """Folder with the real design (maglev_lpv.design(), the paper's settings) and FMUs."""
-    root = tmp_path_factory.mktemp("cosim_design")
-    design = maglev_lpv.design()
-    design.write(root)
-    maglev_lpv.build_fmus(design, root / "fmus")
-    return root
-
-
 @pytest.mark.slow
 def test_cosimulation_matches_the_inprocess_simulation_with_the_design(designed):
     """The independent check with the controllers of `maglev-lpv design`, 1.6× ramp (the one

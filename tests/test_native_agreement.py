@@ -15,7 +15,7 @@ REL_TOL = 1e-9
 """Allowed |native − pythonfmu| relative to the pythonfmu signal's range. The two kinds do the
 same operations on the same doubles except the matrix products (numpy sums through BLAS, the C
 code in index order) and the LU solve of the Padé step: round-off, measured ≤ 1e-12 of the
-range on the paper ramps."""
+range on the paper ramps with the test controllers (the paper's design: see the xfail below)."""
 SHORT_STOP = 120.0  # [s] the span of every scenario but the paper's nominal ramp (20 s slew start)
 FULL = "paper_ramp_nominal"
 SCENARIOS = sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
@@ -62,3 +62,24 @@ def test_the_sensor_model_is_the_same_in_c(sims, controller: str) -> None:
     assert_same(b, a, controller)
     clean = python.run(dataclasses.replace(sc, sensor={}), controller).as_array()
     assert np.max(np.abs(clean - a)) > 0  # the sensor does act
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="with the paper's design (stiff controllers of order 4 to 10, poles from -4e-5 to "
+    "-1e3 1/s, a new ZOH of the LPV table every step) the two kinds' round-off differences grow "
+    "in the loop: measured at 600 s on the 1.6× opposing ramp, native vs pythonfmu deviates by "
+    "3.4e-8 (LPV), 2.7e-8 (pointing), 1.6e-8 (switching) and 2.2e-9 (slewing) of the signals' "
+    "range; per step the two ZOHs agree to 1.9e-12 (LPV) and 2.1e-14 (pointing), while both are "
+    "up to 8e-12 and 4e-13 from scipy's more accurate expm "
+    "(test_the_c_zoh_is_the_runtimes_on_every_table_entry). Bitwise-equal results would need "
+    "numpy's BLAS summation order in C. Not loosened.",
+)
+def test_native_and_pythonfmu_agree_with_the_design(designed, designed_native) -> None:
+    sc = support.scenario("paper_ramp_1p6_opposing")
+    with CoSimulation(designed / "fmus") as python, CoSimulation(designed_native) as native:
+        for controller in sc.controllers:
+            a = python.run(sc, controller).as_array()
+            b = native.run(sc, controller).as_array()
+            assert_same(b, a, controller)
