@@ -158,13 +158,14 @@ for path in json.loads(sys.argv[1]):  # one FMU per process (see the test)
 print(json.dumps(out))
 """
 CYCLES = 5000
-ALLOWED_BYTES_PER_CYCLE = 1024
-"""Measured: 5.2 KB per cycle before the FIND_CLASS_KEY / resources-path fixes, 0.1-0.3 KB
-after (below the Python level: tracemalloc's growth falls towards 0 with more cycles)."""
+ALLOWED_BYTES_PER_CYCLE = {"pythonfmu": 1024, "native": 0}
+"""pythonfmu, measured: 5.2 KB per cycle before the FIND_CLASS_KEY / resources-path fixes,
+0.1-0.3 KB after (below the Python level: tracemalloc's growth falls towards 0 with more
+cycles). native: not one page over 5000 cycles."""
 
 
 @pytest.mark.slow
-def test_instantiate_free_cycles_do_not_grow_the_process(fmus) -> None:
+def test_instantiate_free_cycles_do_not_grow_the_process(fmus, kind) -> None:
     # one FMU per child: dropping the first FMU2Slave of a process and loading a second FMU
     # in this bare pattern (no terminate, no freeLibrary) crashes already without this change
     for model in ("SlewReference", "MagLevPlant"):
@@ -176,5 +177,5 @@ def test_instantiate_free_cycles_do_not_grow_the_process(fmus) -> None:
         )
         assert proc.returncode == 0, proc.stderr
         (r,) = json.loads(proc.stdout).values()
-        assert r["bytes_per_cycle"] < ALLOWED_BYTES_PER_CYCLE, (model, r)
+        assert r["bytes_per_cycle"] <= ALLOWED_BYTES_PER_CYCLE[kind], (model, r)
         assert r["sys_path"] < 20, (model, r)  # one resources entry per FMU, not per instance
