@@ -129,6 +129,37 @@ def parameter_starts(path: Path) -> dict[str, float | bool]:
     return out
 
 
+def typed_parameter(
+    variables: dict, fmu: str, name: str, value: float | int | bool | str
+) -> float | int | bool | str:
+    """`value` as the type of the parameter `name` among an FMU's `variables` (name → fmpy
+    ScalarVariable; `fmu` names the FMU in messages); FmuError if it has no such parameter or the
+    value does not fit the type (numbers for Real, integral numbers for Integer, true/false for
+    Boolean)."""
+    v = variables.get(name)
+    if v is None or v.causality != "parameter":
+        allowed = sorted(n for n, x in variables.items() if x.causality == "parameter")
+        raise FmuError(f"parameter {name!r} does not exist in {fmu}: allowed {', '.join(allowed)}")
+    kind = v.type
+    number = isinstance(value, int | float) and not isinstance(value, bool)
+    if kind == "Real" and number:
+        return float(value)
+    if kind in ("Integer", "Enumeration") and number and float(value).is_integer():
+        return int(value)
+    if kind == "Boolean" and isinstance(value, bool):
+        return value
+    if kind == "String" and isinstance(value, str):
+        return value
+    allowed = {
+        "Real": "a number",
+        "Integer": "an integer",
+        "Enumeration": "an integer",
+        "Boolean": "true or false",
+        "String": "a string",
+    }[kind]
+    raise FmuError(f"{fmu}: parameter {name} = {value!r} is invalid: allowed {allowed}")
+
+
 class Slave:
     """One co-simulation FMU instance with its real inputs and outputs resolved to value references.
 
@@ -145,9 +176,6 @@ class Slave:
         self.path, self.name = path, path.stem
         self.description = read_model_description(str(path))
         self.variables = {v.name: v for v in self.description.modelVariables}
-        self.parameters = sorted(
-            v.name for v in self.variables.values() if v.causality == "parameter"
-        )
         in_vr = [self._vr(n, "input") for n in inputs]
         out_vr = [self._vr(n, "output") for n in outputs]
         self.u_vr = (fmi2ValueReference * len(in_vr))(*in_vr)
@@ -230,34 +258,7 @@ class Slave:
         self.get()
 
     def _typed(self, name: str, value: float | int | bool | str) -> float | int | bool | str:
-        """`value` as the FMU parameter `name`'s type; FmuError if it has no such parameter or
-        the value does not fit the type (numbers for Real, integral numbers for Integer, true/false
-        for Boolean)."""
-        if name not in self.parameters:
-            raise FmuError(
-                f"parameter {name!r} does not exist in {self.path.name}: "
-                f"allowed {', '.join(self.parameters)}"
-            )
-        kind = self.variables[name].type
-        number = isinstance(value, int | float) and not isinstance(value, bool)
-        if kind == "Real" and number:
-            return float(value)
-        if kind in ("Integer", "Enumeration") and number and float(value).is_integer():
-            return int(value)
-        if kind == "Boolean" and isinstance(value, bool):
-            return value
-        if kind == "String" and isinstance(value, str):
-            return value
-        allowed = {
-            "Real": "a number",
-            "Integer": "an integer",
-            "Enumeration": "an integer",
-            "Boolean": "true or false",
-            "String": "a string",
-        }[kind]
-        raise FmuError(
-            f"{self.path.name}: parameter {name} = {value!r} is invalid: allowed {allowed}"
-        )
+        return typed_parameter(self.variables, self.path.name, name, value)
 
     def resource_json(self, name: str) -> dict | None:
         """The FMU's resources/<name> as JSON (None if it has no such file), read once."""

@@ -9,19 +9,29 @@ design → controller files → FMUs → co-simulation → metrics/figures:
 >>> runs[0].metrics["overshoot_pct"]                          # doctest: +SKIP
 
 Subpackages: ``maglev_lpv.design`` (plant, weights, H∞ and LPV synthesis, analysis),
-``maglev_lpv.fmu_src`` (the FMUs), ``maglev_lpv.cosim`` (master, scenarios, metrics, SSP).
-Note: ``maglev_lpv.design`` is the function below; import the subpackage's modules with
+``maglev_lpv.fmu_src`` (the FMUs), ``maglev_lpv.cosim`` (master, scenarios, metrics, SSP),
+``maglev_lpv.campaign`` (robustness campaigns on Dask). Note: ``maglev_lpv.design`` and
+``maglev_lpv.campaign`` are the functions below; import the subpackages' modules with
 ``from maglev_lpv.design import plant``.
 """
 
 from __future__ import annotations
 
-from .api import build_fmus, design, scenarios, simulate
+from . import campaign as _campaign_package  # noqa: F401  (first: `campaign` is the function below)
+from .api import build_fmus, campaign, campaigns, design, scenarios, simulate
 from .design.settings import PAPER_DESIGN, DesignSettings
-from .errors import FmuError, MaglevError, ParameterError, ScenarioError, SynthesisError
+from .errors import (
+    CampaignError,
+    FmuError,
+    MaglevError,
+    ParameterError,
+    ScenarioError,
+    SynthesisError,
+)
 
 __all__ = [
     "PAPER_DESIGN",
+    "CampaignError",
     "DesignSettings",
     "FmuError",
     "MaglevError",
@@ -29,6 +39,8 @@ __all__ = [
     "ScenarioError",
     "SynthesisError",
     "build_fmus",
+    "campaign",
+    "campaigns",
     "design",
     "scenarios",
     "simulate",

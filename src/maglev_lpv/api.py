@@ -18,6 +18,7 @@ from .interface import CONTROLLER_FMUS, FMU_KINDS
 from .outputs import output_folder
 
 if TYPE_CHECKING:
+    from .campaign.job import CampaignResult
     from .cosim.run import Run
     from .cosim.scenario import Scenario
     from .design.pipeline import Design
@@ -232,3 +233,67 @@ def scenarios() -> list[str]:
     from .cosim.scenario import scenario_names
 
     return scenario_names()
+
+
+def campaign(
+    campaign: str | Path,
+    fmus: str | Path | Mapping[str, Path],
+    out: str | Path,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = False,
+) -> CampaignResult:
+    """Run a robustness campaign (Monte Carlo and/or grid) on Dask: every (sample, controller)
+    run is one task.
+
+    Parameters
+    ----------
+    campaign : str or path
+        A campaign TOML file (see ``maglev_lpv.campaign.spec``) or the name of a shipped one
+        (see ``campaigns()``).
+    fmus : path or dict
+        The folder with the .fmu files (any kind: pythonfmu or native), or ``build_fmus``' dict.
+    out : path
+        Output folder: results.parquet (one row per run), report.md and figures once every run
+        is done. A rerun into it skips the finished runs.
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:port``); default a LocalCluster.
+    workers : int, optional
+        Worker processes of the LocalCluster (default one per CPU).
+    progress : bool
+        A progress bar on stderr (runs done, failures, rate, time left).
+
+    Returns
+    -------
+    CampaignResult
+        ``table`` (pyarrow.Table of the finished runs), ``report`` (report.md or None),
+        ``total``, ``ran``, ``failed``, ``complete``.
+
+    Raises
+    ------
+    CampaignError
+        The campaign file, one of its samples or the output folder is invalid (the message
+        names the key), before any run. A failing run is a row, not an exception.
+
+    Examples
+    --------
+    >>> res = m.campaign("paper_robustness", fmus, "out/campaign")        # doctest: +SKIP
+    >>> res.table.num_rows, res.report.name                               # doctest: +SKIP
+    (168, 'report.md')
+    """
+    from .campaign.job import run_campaign
+
+    return run_campaign(campaign, _fmu_folder(fmus), Path(out), scheduler, workers, progress)
+
+
+def campaigns() -> list[str]:
+    """Names of the shipped campaigns, for ``campaign``.
+
+    Examples
+    --------
+    >>> "paper_robustness" in m.campaigns()
+    True
+    """
+    from .campaign.spec import campaign_names
+
+    return campaign_names()

@@ -1,7 +1,7 @@
 """The `maglev-lpv` command line: one sub-command per pipeline stage, over the Python API.
 
 design → controllers/*.json → build-fmus → fmus/*.fmu → simulate → runs/*.csv, metrics.json
-`paper` runs the whole chain and writes report.md.
+`paper` runs the whole chain and writes report.md; `campaign` runs many samples on Dask.
 """
 
 from __future__ import annotations
@@ -62,6 +62,20 @@ def _paper(args: argparse.Namespace) -> int:
 
     with output_folder(Path(args.out)) as tmp:
         run_paper(tmp, label=str(args.out), kind=args.kind)
+    return 0
+
+
+def _campaign(args: argparse.Namespace) -> int:
+    from .api import campaign
+
+    campaign(
+        args.campaign,
+        Path(args.fmus),
+        Path(args.out),
+        scheduler=args.scheduler,
+        workers=args.workers,
+        progress=not args.quiet,
+    )
     return 0
 
 
@@ -148,6 +162,27 @@ def build_parser() -> argparse.ArgumentParser:
         "--kind", choices=FMU_KINDS, help="the FMU kind --fmus must hold (default: either)"
     )
     s.set_defaults(func=_simulate)
+
+    c = sub.add_parser(
+        "campaign", help="a robustness campaign (Monte Carlo / grid) on Dask, report.md"
+    )
+    c.add_argument("campaign", help="campaign TOML file or the name of a shipped campaign")
+    c.add_argument("--fmus", required=True, help="folder with the .fmu files")
+    c.add_argument(
+        "--out", required=True, help="output folder (results.parquet, report.md, figures)"
+    )
+    c.add_argument(
+        "--scheduler",
+        default=None,
+        help="address of a running Dask scheduler, tcp://host:port (default: a local cluster)",
+    )
+    c.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="worker processes of the local cluster (default: one per CPU)",
+    )
+    c.set_defaults(func=_campaign)
 
     e = sub.add_parser("export-ssp", help="write one closed loop of a scenario as an SSP 1.0 file")
     e.add_argument("scenario", help="scenario TOML file or shipped scenario name")

@@ -7,6 +7,7 @@ can print it as one line (exit code 2) instead of a traceback.
 from __future__ import annotations
 
 __all__ = [
+    "CampaignError",
     "FmuError",
     "Interrupted",
     "MaglevError",
@@ -26,6 +27,11 @@ class ParameterError(MaglevError, ValueError):
 
 class ScenarioError(MaglevError, ValueError):
     """A scenario is invalid; the message names the file, the key and the allowed values."""
+
+
+class CampaignError(MaglevError, ValueError):
+    """A campaign file is invalid, or its runs do not fit the FMUs or the output folder; the
+    message names the file, the key and the allowed values."""
 
 
 class SynthesisError(MaglevError, RuntimeError):

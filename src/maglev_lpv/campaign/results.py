@@ -1,0 +1,158 @@
+"""A campaign's output folder: one row per run, kept as it finishes, in Parquet at the end.
+
+    OUT/campaign.json    what the rows belong to: the campaign file's and the FMUs' SHA-256, the
+                         sample table's SHA-256, the package version, the UTC time of the start
+    OUT/campaign.toml    a copy of the campaign file
+    OUT/runs.jsonl       the journal: one JSON line per finished run, appended and flushed to
+                         disk as it finishes (a run killed mid-line leaves a torn last line,
+                         which is ignored: that run is simply done again)
+    OUT/results.parquet  the journal's rows as one table (written atomically after every
+                         invocation, also an interrupted one)
+
+A rerun into the same folder reads the journal and submits only the runs it lacks; it refuses a
+folder written by another campaign file or other FMUs (the rows would not belong together).
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import math
+import os
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from ..cosim.metrics import METRIC_KEYS
+from ..cosim.run import file_sha256
+from ..errors import CampaignError
+from ..interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
+from ..metadata import package_version
+from ..outputs import output_file
+from .spec import Campaign
+
+MANIFEST, JOURNAL, TABLE, COPY = "campaign.json", "runs.jsonl", "results.parquet", "campaign.toml"
+BAND_KEY = "t_settle_band_s"  # settling time into the success band [s]
+OK, FAILED = "ok", "failed"
+
+
+def columns(campaign: Campaign) -> pa.Schema:
+    """The row schema: sample, controller, one column per parameter, the noise seed, status,
+    success, error, the metrics (cosim.metrics; times in s, angles in deg), the settling time
+    into the success band, wall time [s], worker (host:pid), the run's scenario SHA-256."""
+    types = {float: pa.float64(), int: pa.int64(), bool: pa.bool_(), str: pa.string()}
+    fields = [pa.field("sample", pa.int64()), pa.field("controller", pa.string())]
+    fields += [pa.field(p.name, types[p.dtype]) for p in campaign.parameters]
+    fields += [
+        pa.field("sensor_seed", pa.int64()),
+        pa.field("status", pa.string()),
+        pa.field("success", pa.bool_()),
+        pa.field("error", pa.string()),
+        *(pa.field(k, pa.float64()) for k in (*METRIC_KEYS, BAND_KEY)),
+        pa.field("seconds", pa.float64()),
+        pa.field("worker", pa.string()),
+        pa.field("scenario_sha256", pa.string()),
+    ]
+    return pa.schema(fields)
+
+
+def fmu_sha256(fmus: Path, campaign: Campaign) -> dict[str, str]:
+    """SHA-256 of every FMU the campaign's loops use, by model name."""
+    models = (REFERENCE_FMU, PLANT_FMU, *(CONTROLLER_FMUS[c] for c in campaign.controllers))
+    return {m: file_sha256(Path(fmus) / f"{m}.fmu") for m in models}
+
+
+def manifest(campaign: Campaign, fmus: Path) -> dict:
+    """What campaign.json records (and a rerun must match, the time aside)."""
+    return {
+        "campaign": campaign.name,
+        "campaign_sha256": campaign.sha256,
+        "sample_table_sha256": campaign.table_sha256(),
+        "fmu_sha256": fmu_sha256(fmus, campaign),
+        "runs": campaign.n_runs,
+        "maglev_lpv": package_version(),
+        "utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+    }
+
+
+def open_folder(out: Path, campaign: Campaign, fmus: Path, source: Path | None) -> dict:
+    """Start or continue `out`: write campaign.json (and the copy of the file) if new, else
+    check that it belongs to this campaign and these FMUs. Returns the manifest."""
+    out.mkdir(parents=True, exist_ok=True)
+    new = manifest(campaign, fmus)
+    path = out / MANIFEST
+    if path.exists():
+        try:
+            old = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise CampaignError(f"{path}: not a campaign manifest ({e}): move it away") from None
+        keys = ("campaign_sha256", "sample_table_sha256", "fmu_sha256")
+        differ = [k for k in keys if old.get(k) != new[k]]
+        if differ:
+            raise CampaignError(
+                f"--out = {str(out)!r} holds runs of another campaign ({', '.join(differ)} "
+                "differ): allowed the same campaign file and FMUs, or another --out"
+            )
+        return old
+    if source is not None:
+        (out / COPY).write_bytes(Path(source).read_bytes())
+    with output_file(path, field="campaign.json") as tmp:
+        tmp.write_text(json.dumps(new, indent=1))
+    return new
+
+
+def read_journal(out: Path) -> dict[tuple[int, str], dict]:
+    """The finished runs in out/runs.jsonl by (sample, controller) (a torn last line, from a
+    process killed while writing it, is skipped)."""
+    path = Path(out) / JOURNAL
+    rows: dict[tuple[int, str], dict] = {}
+    if not path.exists():
+        return rows
+    for line in path.read_text(encoding="utf-8", errors="replace").splitlines():
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(row, dict) and "sample" in row and "controller" in row:
+            rows[int(row["sample"]), str(row["controller"])] = row
+    return rows
+
+
+class Journal:
+    """Appends finished runs to out/runs.jsonl, one flushed and fsync'ed line each."""
+
+    def __init__(self, out: Path) -> None:
+        path = Path(out) / JOURNAL
+        if path.exists() and path.stat().st_size and not path.read_bytes().endswith(b"\n"):
+            with open(path, "ab") as f:  # end a torn last line: the next row starts fresh
+                f.write(b"\n")
+        self._file = open(path, "a", encoding="utf-8")  # noqa: SIM115 (closed by close())
+
+    def append(self, row: dict) -> None:
+        clean = {
+            k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in row.items()
+        }
+        self._file.write(json.dumps(clean) + "\n")
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def write_table(out: Path, campaign: Campaign) -> pa.Table:
+    """results.parquet from the journal (rows sorted by sample and controller), atomically."""
+    schema = columns(campaign)
+    rows = [r for _, r in sorted(read_journal(out).items())]
+    table = pa.Table.from_pylist(
+        [{f.name: r.get(f.name) for f in schema} for r in rows], schema=schema
+    )
+    with output_file(Path(out) / TABLE, field="results.parquet") as tmp:
+        pq.write_table(table, tmp)
+    return table
+
+
+def read_table(out: Path) -> pa.Table:
+    """out/results.parquet."""
+    return pq.read_table(Path(out) / TABLE)
