@@ -16,6 +16,9 @@ It designs the controllers once (maglev_lpv.design into a temporary folder), bui
   FMUs (wall time, RTF, target ≥ 500 for LPV), against cosim.inprocess (target: FMU path within
   3×), fmpy.simulate_fmu and fmpy.ssp.simulate_ssp, and a cProfile split per step into master,
   FMI calls and slave code;
+- campaigns (benchmarks.campaign): the paper campaign's 600 s ramps on Dask with 1 and 2 local
+  worker processes (runs/s and their ratio, target ≥ 1.8) and the Dask overhead per run against
+  a plain loop in one process (target < 10 % of a run);
 - the main job (benchmarks.mainjob): `maglev-lpv paper` end to end with its stages.
 Every figure is a median over repeated runs with its spread; every comparison is a ratio of runs
 made alternately in the same process. Results go to benchmarks/results.json (or --out) and a

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-AREAS = ("synthesis", "cosim", "paper")
+AREAS = ("synthesis", "cosim", "campaign", "paper")
 DEFAULT_OUT = Path(__file__).parent / "results.json"
 
 
@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="maglev_bench_") as tmp:
         work = args.workdir or Path(tmp)
         data = None
-        if "cosim" in areas:
+        if "cosim" in areas or "campaign" in areas:
             from benchmarks.data import prepare
 
             print("== controller data: design + FMUs …", flush=True)
@@ -119,6 +119,11 @@ def main(argv: list[str] | None = None) -> int:
                 args.stop,
                 args.inprocess_stop,
             )
+        if "campaign" in areas and data is not None:
+            from benchmarks import campaign
+
+            print("== campaign: Dask throughput and overhead …", flush=True)
+            res["campaign"] = campaign.run(data.fmus, args.quick, args.repeats, args.stop)
         if "paper" in areas:
             from benchmarks import mainjob
 

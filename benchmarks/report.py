@@ -227,6 +227,7 @@ def rows(res: dict[str, Any]) -> list[Row]:
                 "",
             )
         )
+    out += campaign_rows(res.get("campaign") or {})
     pj = res.get("paper") or {}
     if pj:
         med, spread, n = _t(pj["total_s"], "s", 1)
@@ -257,6 +258,43 @@ def rows(res: dict[str, Any]) -> list[Row]:
                     "",
                 )
             )
+    return out
+
+
+def campaign_rows(cp: dict[str, Any]) -> list[Row]:
+    """Rows of the campaign benchmark: runs/s with 1 and 2 workers, their ratio, the plain loop
+    and the Dask overhead per run."""
+    if not cp:
+        return []
+    what = f"{cp['runs']} runs of the {cp['stop_s']:g} s ramp ({cp['steps']} steps)"
+    out: list[Row] = [("campaign plain loop", what + ", one process", *_t(cp["plain_s"]), "")]
+    for w in (1, 2):
+        d = cp[f"workers_{w}"]
+        med, spread, n = _t(d["wall_s"])
+        start = d["cluster_start_s"]["median"]
+        detail = f"{spread}; {d['runs_per_s']:.2f} runs/s; cluster start {start:.1f} s"
+        out.append((f"campaign {w} worker{'s' * (w > 1)}", what, med, detail, n, ""))
+    t = cp["targets"]
+    out.append(
+        (
+            "campaign throughput",
+            "runs/s ratio 2 workers / 1 worker",
+            f"{cp['throughput_ratio_2_1']:.2f}",
+            "",
+            "",
+            f"≥ {t['throughput_ratio']['target']:g} {_met(t['throughput_ratio']['met'])}",
+        )
+    )
+    out.append(
+        (
+            "campaign Dask overhead",
+            "(1 worker − plain loop) per run",
+            f"{1e3 * cp['overhead_per_run_s']:.1f} ms",
+            f"{100 * cp['overhead_share_of_run']:.1f} % of a run",
+            "",
+            f"< {100 * t['overhead_share']['target']:g} % {_met(t['overhead_share']['met'])}",
+        )
+    )
     return out
 
 

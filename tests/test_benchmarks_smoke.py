@@ -78,3 +78,17 @@ def test_unknown_area_is_refused() -> None:
     from benchmarks.__main__ import main
 
     assert main(["--only", "nothing"]) == 2
+
+
+@pytest.mark.slow
+def test_campaign_benchmark_runs_at_tiny_sizes(built, tmp_path: Path) -> None:
+    from benchmarks import campaign, report
+
+    res = campaign.run(built.folder, quick=True, repeats=1, stop_s=0.5)
+    assert res["runs"] == 16 and res["steps"] == 5
+    assert res["workers_1"]["runs_per_s"] > 0 and res["workers_2"]["runs_per_s"] > 0
+    assert res["throughput_ratio_2_1"] == pytest.approx(
+        res["workers_2"]["runs_per_s"] / res["workers_1"]["runs_per_s"]
+    )
+    table = report.markdown({"campaign": res})
+    assert "| campaign throughput |" in table and "| campaign Dask overhead |" in table

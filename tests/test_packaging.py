@@ -20,6 +20,7 @@ from maglev_lpv.fmu_src.build import RUNTIME_DIR
 from maglev_lpv.fmu_src.native.generate import C_DIR
 
 import maglev_lpv
+from maglev_lpv.campaign.spec import CAMPAIGN_DIR
 
 ROOT = Path(__file__).resolve().parent.parent
 STAGES = {
@@ -73,6 +74,9 @@ def test_wheel_holds_everything_read_at_run_time(wheel):
     assert not [n for n in names if n.split("/")[0] in ("design", "cosim", "fmu_src", "tests")]
     for toml in SCENARIO_DIR.glob("*.toml"):
         assert f"maglev_lpv/cosim/scenarios/{toml.name}" in names
+    assert CAMPAIGN_DIR.glob("*.toml")
+    for toml in CAMPAIGN_DIR.glob("*.toml"):
+        assert f"maglev_lpv/campaign/campaigns/{toml.name}" in names
     for src in RUNTIME_DIR.glob("*.py"):  # the builder copies these into every FMU
         assert f"maglev_lpv/fmu_src/runtime/{src.name}" in names
     c_sources = sorted(C_DIR.glob("*.[ch]"))  # the native builder copies these into every FMU
@@ -143,15 +147,18 @@ def test_wheel_installs_one_namespace(wheel, tmp_path):
         assert run.returncode != 0 and "ModuleNotFoundError" in run.stderr, name
 
 
-def test_design_is_the_function_after_every_import():
+def test_design_and_campaign_are_the_functions_after_every_import():
     for module in (
         "maglev_lpv.design.lpv",
         "maglev_lpv.design.pipeline",
         "maglev_lpv.cli",
         "maglev_lpv.paper.job",
+        "maglev_lpv.campaign.job",
+        "maglev_lpv.campaign.report",
     ):
         importlib.import_module(module)
-    assert callable(maglev_lpv.design) and maglev_lpv.design.__module__ == "maglev_lpv.api"
+    for f in (maglev_lpv.design, maglev_lpv.campaign):
+        assert callable(f) and f.__module__ == "maglev_lpv.api"
 
 
 @pytest.mark.parametrize("src", sorted(STAGES["cosim"].rglob("*.py")), ids=lambda p: p.name)

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .design.settings import PAPER_DESIGN, DesignSettings, Structure
-from .errors import FmuError, ParameterError, ScenarioError
+from .errors import CampaignError, FmuError, ParameterError, ScenarioError
 from .interface import CONTROLLER_FMUS, FMU_KINDS
 from .outputs import output_folder
 
@@ -281,8 +281,13 @@ def campaign(
     >>> res.table.num_rows, res.report.name                               # doctest: +SKIP
     (168, 'report.md')
     """
-    from .campaign.job import run_campaign
-
+    try:
+        from .campaign.job import run_campaign
+    except ImportError as e:
+        raise CampaignError(
+            f"campaigns need dask, distributed, pyarrow and tqdm ({e}): allowed an environment "
+            "with them, pip install 'maglev-lpv[campaign]'"
+        ) from None
     return run_campaign(campaign, _fmu_folder(fmus), Path(out), scheduler, workers, progress)
 
 
