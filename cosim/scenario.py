@@ -414,19 +414,47 @@ def parse_scenario(d: dict, name: str, source: str = "<scenario>") -> Scenario:
     return scenario
 
 
-def load_scenario(path: Path) -> Scenario:
-    """Read and validate a scenario TOML file."""
+def read_toml(
+    path: Path, what: str = "scenario", error: type[Exception] = ScenarioError
+) -> tuple[dict, bytes]:
+    """(parsed TOML, the file's bytes) of a `what` file; `error` naming the path if it is
+    missing, not UTF-8 or not TOML."""
     path = Path(path)
     if not path.is_file():
-        raise ScenarioError(f"{path}: scenario file not found")
+        raise error(f"{path}: {what} file not found")
+    raw = path.read_bytes()
     try:
-        d = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(raw.decode("utf-8")), raw
     except UnicodeDecodeError as e:
-        raise ScenarioError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
+        raise error(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
     except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
-    scenario = parse_scenario(d, path.stem, str(path))
-    return dataclasses.replace(scenario, sha256=hashlib.sha256(path.read_bytes()).hexdigest())
+        raise error(f"{path}: not valid TOML: {e}") from None
+
+
+def shipped_or_path(
+    name: str | Path,
+    folder: Path,
+    what: str = "scenario",
+    error: type[Exception] = ScenarioError,
+) -> Path:
+    """The file of a shipped `what` (a name without .toml, from `folder`) or the path given."""
+    path = Path(name)
+    if path.suffix != ".toml" and path.name == str(name):
+        shipped = folder / f"{name}.toml"
+        if not shipped.is_file():
+            names = ", ".join(sorted(p.stem for p in folder.glob("*.toml")))
+            raise error(
+                f"no shipped {what} {str(name)!r}: allowed {names} or the path of a .toml file"
+            )
+        return shipped
+    return path
+
+
+def load_scenario(path: Path) -> Scenario:
+    """Read and validate a scenario TOML file."""
+    d, raw = read_toml(path)
+    scenario = parse_scenario(d, Path(path).stem, str(path))
+    return dataclasses.replace(scenario, sha256=hashlib.sha256(raw).hexdigest())
 
 
 def shipped_scenarios() -> list[Path]:
@@ -443,13 +471,4 @@ def resolve_scenario(scenario: Scenario | str | Path) -> Scenario:
     """A Scenario from a Scenario, a scenario file path, or the name of a shipped scenario."""
     if isinstance(scenario, Scenario):
         return scenario
-    path = Path(scenario)
-    if path.suffix != ".toml" and path.name == str(scenario):
-        shipped = SCENARIO_DIR / f"{scenario}.toml"
-        if not shipped.is_file():
-            raise ScenarioError(
-                f"no shipped scenario {str(scenario)!r}: allowed {', '.join(scenario_names())} "
-                "or the path of a .toml file"
-            )
-        path = shipped
-    return load_scenario(path)
+    return load_scenario(shipped_or_path(scenario, SCENARIO_DIR))

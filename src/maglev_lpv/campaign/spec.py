@@ -54,7 +54,6 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,7 +67,9 @@ from ..cosim.scenario import (
     SENSOR_KEYS,
     Scenario,
     parse_scenario,
+    read_toml,
     resolve_scenario,
+    shipped_or_path,
 )
 from ..errors import CampaignError, FmuError, ScenarioError
 from ..interface import CONTROLLER_FMUS, MAX_SENSOR_SEED, SENSOR_PARAMETERS
@@ -542,15 +543,7 @@ def parse_campaign(d: dict, name: str, source: str = "<campaign>", root: Path = 
 def load_campaign(path: Path) -> Campaign:
     """Read and validate a campaign TOML file (its samples are checked by Campaign.check)."""
     path = Path(path)
-    if not path.is_file():
-        raise CampaignError(f"{path}: campaign file not found")
-    raw = path.read_bytes()
-    try:
-        d = tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as e:
-        raise CampaignError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
-    except tomllib.TOMLDecodeError as e:
-        raise CampaignError(f"{path}: not valid TOML: {e}") from None
+    d, raw = read_toml(path, "campaign", CampaignError)
     campaign = parse_campaign(d, path.stem, str(path), path.parent)
     return dataclasses.replace(campaign, sha256=hashlib.sha256(raw).hexdigest())
 
@@ -564,13 +557,4 @@ def resolve_campaign(campaign: Campaign | str | Path) -> Campaign:
     """A Campaign from a Campaign, a campaign file path, or the name of a shipped campaign."""
     if isinstance(campaign, Campaign):
         return campaign
-    path = Path(campaign)
-    if path.suffix != ".toml" and path.name == str(campaign):
-        shipped = CAMPAIGN_DIR / f"{campaign}.toml"
-        if not shipped.is_file():
-            raise CampaignError(
-                f"no shipped campaign {str(campaign)!r}: allowed {', '.join(campaign_names())} "
-                "or the path of a .toml file"
-            )
-        path = shipped
-    return load_campaign(path)
+    return load_campaign(shipped_or_path(campaign, CAMPAIGN_DIR, "campaign", CampaignError))
