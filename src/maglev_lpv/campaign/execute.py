@@ -17,7 +17,9 @@ from __future__ import annotations
 import logging
 import math
 import os
+import signal
 import socket
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
@@ -126,13 +128,23 @@ def client(scheduler: str | None, workers: int) -> Iterator[Any]:
     from distributed import Client, LocalCluster
 
     if scheduler is None:
-        cluster = LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=":0",  # a free port: campaigns side by side do not collide
-            silence_logs=logging.ERROR,
-        )
+        # The worker processes inherit an ignored SIGINT: Ctrl-C in a terminal reaches the whole
+        # process group, and only this process handles it (it shuts the cluster down); without
+        # this every worker printed a KeyboardInterrupt traceback. (A Ctrl-C during the start,
+        # about a second, is lost.)
+        main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+        try:
+            cluster = LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=":0",  # a free port: campaigns side by side do not collide
+                silence_logs=logging.ERROR,
+            )
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, previous)
         try:
             with Client(cluster) as c:
                 yield c
