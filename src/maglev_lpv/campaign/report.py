@@ -60,22 +60,22 @@ def _controllers(table: pa.Table) -> list[str]:
     return [c for c in CONTROLLER_FMUS if c in present]
 
 
-def _levels(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(level of each value, the levels): the distinct values (a grid), or BINS equal bins
-    (levels = bin centres) for more than MAX_LEVELS."""
+def _levels(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """(level of each value, the levels, half their width): the distinct values (a grid;
+    width 0), or BINS equal bins (levels = bin centres) for more than MAX_LEVELS."""
     distinct = np.unique(x)
     if distinct.size <= MAX_LEVELS:
-        return x, distinct
+        return x, distinct, 0.0
     edges = np.linspace(x.min(), x.max(), BINS + 1)
     index = np.clip(np.digitize(x, edges) - 1, 0, BINS - 1)
     centres = 0.5 * (edges[:-1] + edges[1:])
-    return centres[index], centres
+    return centres[index], centres, 0.5 * (edges[1] - edges[0])
 
 
 def curves(table: pa.Table, x_name: str, where: np.ndarray | None = None) -> dict:
     """Per controller: (levels of x, success rate, median settling time into the band of the
     successful runs [s], runs) over the parameter `x_name`, for the rows in `where`."""
-    x, levels = _levels(_col(table, x_name).astype(float))
+    x, levels, _ = _levels(_col(table, x_name).astype(float))
     ok = _col(table, "success").astype(bool)
     settle = _col(table, BAND_KEY)
     controller = _col(table, "controller")
@@ -219,9 +219,11 @@ def success_table(table: pa.Table) -> list[str]:
 def limit_table(table: pa.Table, campaign: Campaign) -> list[str]:
     """Markdown rows per direction and controller: the largest disturbance scale up to which
     every run succeeded, the smallest at which one did not, success and settling time at 1.6×."""
+    half = _levels(_col(table, SCALE).astype(float))[2]
+    binned = f" (bins of ±{half:.3g}: their centres)" if half else ""
     lines = [
-        "| direction | controller | every run succeeds up to s = | first unsuccessful at s = "
-        f"| success at s = {PAPER_HIGH:g} | settling at s = {PAPER_HIGH:g} [s] |",
+        f"| direction | controller | every run succeeds up to s ={binned} | first unsuccessful "
+        f"at s = | success at s = {PAPER_HIGH:g} | settling at s = {PAPER_HIGH:g} [s] |",
         "|---|---|---:|---:|---:|---:|",
     ]
     for sign, rows in _directions(table, campaign).items():
@@ -229,13 +231,13 @@ def limit_table(table: pa.Table, campaign: Campaign) -> list[str]:
             bad = np.flatnonzero((rate < 1.0) & (count > 0))
             first = levels[bad[0]] if bad.size else None
             good = levels[: bad[0]] if bad.size else levels
-            up_to = f"{good[-1]:g}" if good.size else "— (fails at the smallest)"
-            at = np.flatnonzero(np.isclose(levels, PAPER_HIGH))
+            up_to = f"{good[-1]:.3g}" if good.size else "— (fails at the smallest)"
+            at = np.flatnonzero(np.abs(levels - PAPER_HIGH) <= half + 1e-9)
             rate_hi = f"{100 * rate[at[0]]:.0f} %" if at.size else "not sampled"
             settle_hi = _fmt(median[at[0]]) if at.size else "—"
             lines.append(
                 f"| {DIRECTION_NAMES.get(sign, sign)} | {NAMES[c]} | {up_to} | "
-                f"{'never' if first is None else f'{first:g}'} | {rate_hi} | {settle_hi} |"
+                f"{'never' if first is None else f'{first:.3g}'} | {rate_hi} | {settle_hi} |"
             )
     return lines
 
