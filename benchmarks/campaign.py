@@ -8,8 +8,10 @@ up and warm (one short run per worker first: imports and FMU instances); the clu
 reported apart. The plain loop calls the same task function (execute.run_task) in this process
 with one CoSimulation, so the difference is what Dask adds: serialization, scheduling,
 transfers, the worker's thread hand-off. Overhead per run = (1-worker time − plain time) / runs,
-also as a share of the plain loop's mean run (target < 10 % of a 600 s ramp run); throughput =
-runs / time, ratio 2 workers / 1 worker (target ≥ 1.8 on the 2-core machine).
+also as a share of the plain loop's mean run (target < 10 % of a 600 s ramp run), split into
+the time outside the task function (1-worker time − the runs' own times, summed) and the runs'
+own speed in a worker against the plain loop; throughput = runs / time, ratio 2 workers /
+1 worker (target ≥ 1.8 on the 2-core machine: only if nothing else runs there).
 """
 
 from __future__ import annotations
@@ -66,18 +68,23 @@ def run(fmus: Path, quick: bool, repeats: int | None, stop_s: float = 600.0) -> 
     out["plain_s"] = plain.to_dict()
     print(f"    plain loop: {len(runs)} runs in {plain.median:.1f} s", flush=True)
     for workers in (1, 2):
-        wall, start = Stat(), Stat()
+        wall, start, inside = Stat(), Stat(), Stat()
         for _ in range(n):
             t0 = time.perf_counter()
             with client(None, workers) as c:
                 start.add(time.perf_counter() - t0)
                 execute(c, fmus, hashes, warm, spec.success, lambda row: None, False)
+                rows: list[dict] = []
                 dt, _ = timed(
-                    lambda c=c: execute(c, fmus, hashes, runs, spec.success, lambda r: None, False)
+                    lambda c=c, rows=rows: execute(
+                        c, fmus, hashes, runs, spec.success, rows.append, False
+                    )
                 )
                 wall.add(dt)
+                inside.add(sum(r["seconds"] for r in rows))
         out[f"workers_{workers}"] = {
             "wall_s": wall.to_dict(),
+            "in_task_s": inside.to_dict(),  # the runs' own wall times, summed
             "cluster_start_s": start.to_dict(),
             "runs_per_s": len(runs) / wall.median,
         }
@@ -93,13 +100,20 @@ def run(fmus: Path, quick: bool, repeats: int | None, stop_s: float = 600.0) -> 
     out["throughput_ratio_2_1"] = ratio
     out["overhead_per_run_s"] = per_run
     out["overhead_share_of_run"] = share
+    # what Dask adds outside the task function (scheduling, transfers, hand-off), apart from
+    # the simulation's own speed in the worker process
+    out["outside_task_per_run_s"] = (one["wall_s"]["median"] - one["in_task_s"]["median"]) / len(
+        runs
+    )
+    out["in_task_vs_plain"] = one["in_task_s"]["median"] / plain.median
     out["targets"] = {
         "throughput_ratio": {"target": TARGET_RATIO, "met": ratio >= TARGET_RATIO},
         "overhead_share": {"target": TARGET_OVERHEAD, "met": share < TARGET_OVERHEAD},
     }
     print(
         f"    throughput 2/1 workers {ratio:.2f}, Dask overhead {1e3 * per_run:.1f} ms per run "
-        f"({100 * share:.1f} % of a run)",
+        f"({100 * share:.1f} % of a run; outside the task {1e3 * out['outside_task_per_run_s']:.1f}"
+        f" ms, runs inside a worker {out['in_task_vs_plain']:.3f}× the plain loop's time)",
         flush=True,
     )
     return out

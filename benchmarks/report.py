@@ -290,7 +290,9 @@ def campaign_rows(cp: dict[str, Any]) -> list[Row]:
             "campaign Dask overhead",
             "(1 worker − plain loop) per run",
             f"{1e3 * cp['overhead_per_run_s']:.1f} ms",
-            f"{100 * cp['overhead_share_of_run']:.1f} % of a run",
+            f"{100 * cp['overhead_share_of_run']:.1f} % of a run; outside the task "
+            f"{1e3 * cp['outside_task_per_run_s']:.1f} ms per run; runs in a worker take "
+            f"{cp['in_task_vs_plain']:.3f}× the plain loop's time",
             "",
             f"< {100 * t['overhead_share']['target']:g} % {_met(t['overhead_share']['met'])}",
         )
