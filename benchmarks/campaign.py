@@ -16,6 +16,7 @@ own speed in a worker against the plain loop; throughput = runs / time, ratio 2 
 
 from __future__ import annotations
 
+import contextlib
 import tempfile
 import time
 from pathlib import Path
@@ -43,12 +44,16 @@ plant.disturbance_sign = {{ grid = [1.0, -1.0] }}
 
 
 def run(fmus: Path, quick: bool, repeats: int | None, stop_s: float = 600.0) -> dict[str, Any]:
-    """Throughput with 1 and 2 workers, plain-loop time, overhead per run (see the docstring)."""
+    """Throughput with 1 and 2 workers, plain-loop time, overhead per run (see the docstring).
+
+    Both clusters are up and warm at once; every repeat times the plain loop, 1 worker and
+    2 workers in a rotated order (a slow spell of the machine hits all three), and the ratios
+    are taken per repeat."""
     from maglev_lpv.campaign.execute import client, execute, run_task
     from maglev_lpv.campaign.results import fmu_sha256
     from maglev_lpv.campaign.spec import load_campaign
 
-    n = repeats or 1
+    n = repeats or (2 if quick else 3)
     with tempfile.TemporaryDirectory(prefix="maglev_bench_campaign_") as tmp:
         spec = load_campaign(campaign_file(Path(tmp), 2 if quick else 5, stop_s))
         warm_spec = load_campaign(campaign_file(Path(tmp), 2, 1.0))
@@ -58,62 +63,63 @@ def run(fmus: Path, quick: bool, repeats: int | None, stop_s: float = 600.0) -> 
     folder = str(Path(fmus).resolve())
     out: dict[str, Any] = {"runs": len(runs), "stop_s": stop_s, "steps": spec.base.n_steps}
 
-    plain = Stat()
-    for s, sc, c in warm:
-        run_task(folder, hashes, s, sc, c, spec.success)
-    for _ in range(n):
-        dt, rows = timed(lambda: [run_task(folder, hashes, *r, spec.success) for r in runs])
-        plain.add(dt)
-    assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows if r["error"]]
-    out["plain_s"] = plain.to_dict()
-    print(f"    plain loop: {len(runs)} runs in {plain.median:.1f} s", flush=True)
-    for workers in (1, 2):
-        wall, start, inside = Stat(), Stat(), Stat()
-        for _ in range(n):
+    def plain() -> list[dict]:
+        return [run_task(folder, hashes, *r, spec.success) for r in runs]
+
+    def on(c: Any) -> list[dict]:
+        rows: list[dict] = []
+        execute(c, fmus, hashes, runs, spec.success, rows.append, False)
+        return rows
+
+    starts = {}
+    with contextlib.ExitStack() as stack:
+        clients = {}
+        for w in (1, 2):
             t0 = time.perf_counter()
-            with client(None, workers) as c:
-                start.add(time.perf_counter() - t0)
-                execute(c, fmus, hashes, warm, spec.success, lambda row: None, False)
-                rows: list[dict] = []
-                dt, _ = timed(
-                    lambda c=c, rows=rows: execute(
-                        c, fmus, hashes, runs, spec.success, rows.append, False
-                    )
-                )
-                wall.add(dt)
-                inside.add(sum(r["seconds"] for r in rows))
-        out[f"workers_{workers}"] = {
-            "wall_s": wall.to_dict(),
-            "in_task_s": inside.to_dict(),  # the runs' own wall times, summed
-            "cluster_start_s": start.to_dict(),
-            "runs_per_s": len(runs) / wall.median,
+            clients[w] = stack.enter_context(client(None, w))
+            starts[w] = time.perf_counter() - t0
+            execute(clients[w], fmus, hashes, warm, spec.success, lambda row: None, False)
+        for r in warm:
+            run_task(folder, hashes, *r, spec.success)
+        jobs = {"plain": plain, 1: lambda: on(clients[1]), 2: lambda: on(clients[2])}
+        wall = {k: Stat() for k in jobs}
+        inside, ratio, overhead, outside = Stat(), Stat(), Stat(), Stat()
+        for i in range(n):
+            order = list(jobs)[i % 3 :] + list(jobs)[: i % 3]
+            took = {}
+            for k in order:
+                took[k], rows = timed(jobs[k])
+                wall[k].add(took[k])
+                assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]
+                if k == 1:
+                    inside.add(sum(r["seconds"] for r in rows))
+            ratio.add(took[1] / took[2])
+            overhead.add((took[1] - took["plain"]) / took["plain"])
+            outside.add((took[1] - inside.values[-1]) / len(runs))
+    out["plain_s"] = wall["plain"].to_dict()
+    for w in (1, 2):
+        out[f"workers_{w}"] = {
+            "wall_s": wall[w].to_dict(),
+            "cluster_start_s": starts[w],
+            "runs_per_s": len(runs) / wall[w].median,
         }
-        print(
-            f"    {workers} worker(s): {len(runs)} runs in {wall.median:.1f} s "
-            f"({len(runs) / wall.median:.2f} runs/s), cluster start {start.median:.1f} s",
-            flush=True,
-        )
-    one, two = out["workers_1"], out["workers_2"]
-    ratio = two["runs_per_s"] / one["runs_per_s"]
-    per_run = (one["wall_s"]["median"] - plain.median) / len(runs)
-    share = per_run / (plain.median / len(runs))
-    out["throughput_ratio_2_1"] = ratio
-    out["overhead_per_run_s"] = per_run
-    out["overhead_share_of_run"] = share
+    out["in_task_s"] = inside.to_dict()  # the 1-worker runs' own wall times, summed
+    out["throughput_ratio_2_1"] = ratio.to_dict()
+    out["overhead_share_of_run"] = overhead.to_dict()  # (1 worker − plain) / plain, per repeat
+    out["overhead_per_run_s"] = overhead.median * wall["plain"].median / len(runs)
     # what Dask adds outside the task function (scheduling, transfers, hand-off), apart from
     # the simulation's own speed in the worker process
-    out["outside_task_per_run_s"] = (one["wall_s"]["median"] - one["in_task_s"]["median"]) / len(
-        runs
-    )
-    out["in_task_vs_plain"] = one["in_task_s"]["median"] / plain.median
+    out["outside_task_per_run_s"] = outside.to_dict()
+    out["in_task_vs_plain"] = inside.median / wall["plain"].median
     out["targets"] = {
-        "throughput_ratio": {"target": TARGET_RATIO, "met": ratio >= TARGET_RATIO},
-        "overhead_share": {"target": TARGET_OVERHEAD, "met": share < TARGET_OVERHEAD},
+        "throughput_ratio": {"target": TARGET_RATIO, "met": ratio.median >= TARGET_RATIO},
+        "overhead_share": {"target": TARGET_OVERHEAD, "met": overhead.median < TARGET_OVERHEAD},
     }
     print(
-        f"    throughput 2/1 workers {ratio:.2f}, Dask overhead {1e3 * per_run:.1f} ms per run "
-        f"({100 * share:.1f} % of a run; outside the task {1e3 * out['outside_task_per_run_s']:.1f}"
-        f" ms, runs inside a worker {out['in_task_vs_plain']:.3f}× the plain loop's time)",
+        f"    {len(runs)} runs: plain {wall['plain'].median:.1f} s, 1 worker "
+        f"{wall[1].median:.1f} s, 2 workers {wall[2].median:.1f} s; throughput 2/1 "
+        f"{ratio.median:.2f}; Dask overhead {100 * overhead.median:.1f} % of a run (outside "
+        f"the task {1e3 * outside.median:.1f} ms per run)",
         flush=True,
     )
     return out

@@ -271,29 +271,34 @@ def campaign_rows(cp: dict[str, Any]) -> list[Row]:
     for w in (1, 2):
         d = cp[f"workers_{w}"]
         med, spread, n = _t(d["wall_s"])
-        start = d["cluster_start_s"]["median"]
-        detail = f"{spread}; {d['runs_per_s']:.2f} runs/s; cluster start {start:.1f} s"
+        detail = (
+            f"{spread}; {d['runs_per_s']:.2f} runs/s; cluster start {d['cluster_start_s']:.1f} s"
+        )
         out.append((f"campaign {w} worker{'s' * (w > 1)}", what, med, detail, n, ""))
     t = cp["targets"]
+    med, spread, n = _t(cp["throughput_ratio_2_1"], "", 2)
     out.append(
         (
             "campaign throughput",
-            "runs/s ratio 2 workers / 1 worker",
-            f"{cp['throughput_ratio_2_1']:.2f}",
-            "",
-            "",
+            "runs/s ratio 2 workers / 1 worker, per repeat",
+            med,
+            spread,
+            n,
             f"≥ {t['throughput_ratio']['target']:g} {_met(t['throughput_ratio']['met'])}",
         )
     )
+    share = cp["overhead_share_of_run"]
+    outside = cp["outside_task_per_run_s"]
     out.append(
         (
             "campaign Dask overhead",
-            "(1 worker − plain loop) per run",
-            f"{1e3 * cp['overhead_per_run_s']:.1f} ms",
-            f"{100 * cp['overhead_share_of_run']:.1f} % of a run; outside the task "
-            f"{1e3 * cp['outside_task_per_run_s']:.1f} ms per run; runs in a worker take "
+            "(1 worker − plain loop) / plain loop, per repeat",
+            f"{100 * share['median']:.1f} %",
+            f"{100 * share['min']:.1f}–{100 * share['max']:.1f} %; "
+            f"{1e3 * cp['overhead_per_run_s']:.1f} ms per run; outside the task "
+            f"{1e3 * outside['median']:.1f} ms per run; runs in a worker take "
             f"{cp['in_task_vs_plain']:.3f}× the plain loop's time",
-            "",
+            str(share["n"]),
             f"< {100 * t['overhead_share']['target']:g} % {_met(t['overhead_share']['met'])}",
         )
     )

@@ -87,7 +87,8 @@ def test_campaign_benchmark_runs_at_tiny_sizes(built, tmp_path: Path) -> None:
     res = campaign.run(built.folder, quick=True, repeats=1, stop_s=0.5)
     assert res["runs"] == 16 and res["steps"] == 5
     assert res["workers_1"]["runs_per_s"] > 0 and res["workers_2"]["runs_per_s"] > 0
-    assert res["throughput_ratio_2_1"] == pytest.approx(
+    ratios = res["throughput_ratio_2_1"]
+    assert ratios["n"] == 1 and ratios["median"] == pytest.approx(
         res["workers_2"]["runs_per_s"] / res["workers_1"]["runs_per_s"]
     )
     table = report.markdown({"campaign": res})
