@@ -294,3 +294,18 @@ def test_a_scheduler_that_is_not_there_is_refused(built, tmp_path, capsys, monke
     rc = main(["campaign", str(path), *args, "--scheduler", "tcp://127.0.0.1:9"])
     err = capsys.readouterr().err
     assert rc == 2 and "--scheduler = 'tcp://127.0.0.1:9' is invalid" in err, err
+
+
+@pytest.mark.slow
+def test_a_campaign_on_native_fmus_matches_the_pythonfmu_one(built, built_native, tmp_path) -> None:
+    path = write_campaign(tmp_path, RANDOM, stop=60.0)
+    native = maglev_lpv.campaign(path, built_native.folder, tmp_path / "native", workers=1)
+    python = maglev_lpv.campaign(path, built.folder, tmp_path / "python", workers=1)
+    assert set(native.table.column("fmu_kind").to_pylist()) == {"native"}
+    assert set(python.table.column("fmu_kind").to_pylist()) == {"pythonfmu"}
+    for a, b in zip(native.table.to_pylist(), python.table.to_pylist(), strict=True):
+        for key in ("sample", "controller", "plant.J", "sensor.noise_deg", "sensor_seed"):
+            assert a[key] == b[key], key
+        assert (a["status"], a["success"]) == (b["status"], b["success"]) == ("ok", b["success"])
+        for key in ("overshoot_deg", "final_error_deg", "impulse_Ns"):  # agree to round-off
+            assert a[key] == pytest.approx(b[key], rel=1e-6, abs=1e-9), key

@@ -111,6 +111,7 @@ def run_task(
             "error": "",
             **run.metrics,
             BAND_KEY: band,
+            "fmu_kind": run.provenance["fmu_kind"],
         }
     except Exception as e:  # noqa: BLE001 (every failure of a run becomes its row)
         _forget(fmus)

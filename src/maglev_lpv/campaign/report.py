@@ -290,7 +290,8 @@ def write_report(out: Path, campaign: Campaign, table: pa.Table, manifest: dict)
         f"controllers {', '.join(NAMES[c] for c in campaign.controllers)}; "
         f"{campaign.n_samples} samples × {len(campaign.controllers)} controllers = "
         f"{campaign.n_runs} runs, seed {campaign.seed}. Success: {campaign.success.describe()}.",
-        f"Runs in this table: {table.num_rows} of {campaign.n_runs}. "
+        f"Runs in this table: {table.num_rows} of {campaign.n_runs}, FMU kind "
+        f"{', '.join(sorted({k for k in _col(table, 'fmu_kind') if k})) or '—'}. "
         f"maglev-lpv {manifest.get('maglev_lpv')}, campaign file SHA-256 "
         f"`{campaign.sha256[:12]}`, FMUs "
         + ", ".join(f"{m} `{h[:12]}`" for m, h in manifest.get("fmu_sha256", {}).items())

@@ -40,7 +40,8 @@ OK, FAILED = "ok", "failed"
 def columns(campaign: Campaign) -> pa.Schema:
     """The row schema: sample, controller, one column per parameter, the noise seed, status,
     success, error, the metrics (cosim.metrics; times in s, angles in deg), the settling time
-    into the success band, wall time [s], worker (host:pid), the run's scenario SHA-256."""
+    into the success band, wall time [s], worker (host:pid), the FMUs' kind (pythonfmu, native;
+    empty for a failed run), the run's scenario SHA-256."""
     types = {float: pa.float64(), int: pa.int64(), bool: pa.bool_(), str: pa.string()}
     fields = [pa.field("sample", pa.int64()), pa.field("controller", pa.string())]
     fields += [pa.field(p.name, types[p.dtype]) for p in campaign.parameters]
@@ -52,6 +53,7 @@ def columns(campaign: Campaign) -> pa.Schema:
         *(pa.field(k, pa.float64()) for k in (*METRIC_KEYS, BAND_KEY)),
         pa.field("seconds", pa.float64()),
         pa.field("worker", pa.string()),
+        pa.field("fmu_kind", pa.string()),
         pa.field("scenario_sha256", pa.string()),
     ]
     return pa.schema(fields)
