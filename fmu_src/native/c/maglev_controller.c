@@ -189,6 +189,10 @@ void model_problems(Instance *inst, char *out) {
 int model_step(Instance *inst, double t, double h, char *why) {
     (void)t;
     ModelState *s = &inst->d.m;
+    if (s->samples == INT64_MAX) { /* only a restored state can get here */
+        append(why, "the doStep counter of the sensor model is exhausted (reset the instance)");
+        return -1;
+    }
     double e, rho;
     error(inst, 1, &e, &rho);
     int mode = s->mode;

@@ -6,7 +6,10 @@
  *     fixed parameter after initialization or anything after terminate: fmi2Error, logged;
  *   - a doStep with a bad step size, a communication point that is not the FMU's time, a
  *     non-finite input, an invalid parameter or a numerical failure: fmi2Discard, logged, the
- *     state unchanged;
+ *     state unchanged; also a step whose end t + h overflows (pythonfmu would step to an
+ *     infinite time; here the time stays finite, so every FMU state stays restorable);
+ *   - an FMU state of another FMU (in memory or serialized) is refused by its header before
+ *     its data, of another size, is read or written;
  *   - invalid parameters at the end of initialization: logged (status fmi2Error), the call
  *     returns fmi2Warning and every doStep discards until they are fixed or the FMU is reset.
  */
@@ -78,20 +81,19 @@ void finite_problems(const Data *d, char *out) {
 /* Log `message` with `status` through the host's logger: the text is passed as a printf
  * format without arguments ('%' escaped), as the pythonfmu runtime does. */
 static void log_message(Instance *inst, fmi2Status status, const char *message) {
-    if (!inst->functions || !inst->functions->logger) return;
-    char text[2 * MESSAGE_SIZE + 160];
+    if (!inst->logger) return;
+    char *text = inst->log_text;
     size_t n = 0;
     const char *parts[] = {inst->instance_name, ": ", message};
     for (int k = 0; k < 3; k++)
-        for (const char *c = parts[k]; *c && n + 3 < sizeof text; c++) {
+        for (const char *c = parts[k]; *c && n + 3 < inst->log_size; c++) {
             if (*c == '%') text[n++] = '%';
             text[n++] = *c;
         }
     text[n] = '\0';
     const char *category = status >= fmi2Error ? "logStatusError"
                            : status == fmi2Warning ? "logStatusWarning" : "logAll";
-    inst->functions->logger(inst->functions->componentEnvironment, inst->instance_name, status,
-                            category, text);
+    inst->logger(inst->environment, inst->instance_name, status, category, text);
 }
 
 static fmi2Status log_error(Instance *inst, fmi2Status status, const char *fmt, ...) {
@@ -151,16 +153,33 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               reason);
         return NULL;
     }
+    size_t length = strlen(name);
     Instance *inst = calloc(1, sizeof *inst);
     if (!inst) return NULL;
-    snprintf(inst->instance_name, sizeof inst->instance_name, "%s", name);
-    inst->functions = functions;
+    inst->log_size = 2 * (length + 2 + MESSAGE_SIZE) + 1; /* every character a '%' */
+    inst->instance_name = malloc(length + 1);
+    inst->log_text = malloc(inst->log_size);
+    if (!inst->instance_name || !inst->log_text) {
+        fmi2FreeInstance(inst);
+        return NULL;
+    }
+    memcpy(inst->instance_name, name, length + 1);
+    if (functions) {
+        inst->logger = functions->logger;
+        inst->environment = functions->componentEnvironment;
+    }
     inst->logging_on = loggingOn != fmi2False;
     fresh(inst);
     return inst;
 }
 
-void fmi2FreeInstance(fmi2Component c) { free(c); }
+void fmi2FreeInstance(fmi2Component c) {
+    Instance *inst = c;
+    if (!inst) return;
+    free(inst->instance_name);
+    free(inst->log_text);
+    free(inst);
+}
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                fmi2Real startTime, fmi2Boolean stopTimeDefined,
@@ -358,8 +377,7 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                          const fmi2String value[]) {
     Instance *inst = c;
-    (void)value;
-    if (!inst) return fmi2Error;
+    if (!inst || (nvr && (!vr || !value))) return fmi2Error;
     for (size_t k = 0; k < nvr; k++)
         log_error(inst, fmi2Error, "setString: value reference %u is %s: refused", vr[k],
                   vr[k] < NV ? "not a String" : "unknown");
@@ -373,18 +391,40 @@ typedef struct {
     char guid[48];
 } StateHeader;
 
+/* An FMU state, in memory and serialized (the same bytes): the header tells a state of this
+ * model from one of another FMU before its Data (of another size) is read or written. */
+typedef struct {
+    StateHeader header;
+    Data d;
+} FmuState;
+
+static int ours(const FmuState *s) {
+    return s->header.magic == STATE_MAGIC && s->header.size == sizeof(Data) &&
+           strncmp(s->header.guid, MODEL_GUID, sizeof s->header.guid) == 0;
+}
+
 static int valid_data(const Data *d) {
     return d->phase >= PHASE_INSTANTIATED && d->phase <= PHASE_TERMINATED &&
            (d->initialized == 0 || d->initialized == 1) && isfinite(d->time) &&
            isfinite(d->start_time) && model_state_valid(&d->m);
 }
 
+static fmi2Status not_ours(Instance *inst, const char *call) {
+    return log_error(inst, fmi2Error, "%s: not a state of this FMU: refused", call);
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
     Instance *inst = c;
     if (!inst || !state) return fmi2Error;
-    Data *copy = *state ? *state : malloc(sizeof *copy);
+    FmuState *copy = *state;
+    if (copy && !ours(copy)) return not_ours(inst, "get FMU state");
+    if (!copy) copy = malloc(sizeof *copy);
     if (!copy) return log_error(inst, fmi2Error, "get FMU state: out of memory");
-    *copy = inst->d;
+    memset(&copy->header, 0, sizeof copy->header);
+    copy->header.magic = STATE_MAGIC;
+    copy->header.size = sizeof(Data);
+    strncpy(copy->header.guid, MODEL_GUID, sizeof copy->header.guid - 1);
+    memcpy(&copy->d, &inst->d, sizeof copy->d); /* with the padding (zero since calloc) */
     *state = copy;
     return fmi2OK;
 }
@@ -392,25 +432,26 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
     Instance *inst = c;
     if (!inst) return fmi2Error;
-    if (!state || !valid_data(state))
-        return log_error(inst, fmi2Error, "set FMU state: not a state of this FMU: ignored");
-    inst->d = *(const Data *)state;
+    const FmuState *s = state;
+    if (!s || !ours(s) || !valid_data(&s->d)) return not_ours(inst, "set FMU state");
+    memcpy(&inst->d, &s->d, sizeof inst->d);
     return fmi2OK;
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
-    (void)c;
-    if (state) {
-        free(*state);
-        *state = NULL;
-    }
+    if (!state || !*state) return fmi2OK;
+    FmuState *s = *state;
+    if (!ours(s)) return c ? not_ours(c, "free FMU state") : fmi2Error;
+    s->header.magic = 0; /* a second free of the same state is refused (unless reused) */
+    free(s);
+    *state = NULL;
     return fmi2OK;
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
     (void)state;
     if (!c || !size) return fmi2Error;
-    *size = sizeof(StateHeader) + sizeof(Data);
+    *size = sizeof(FmuState);
     return fmi2OK;
 }
 
@@ -418,12 +459,10 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte b
                                  size_t size) {
     Instance *inst = c;
     if (!inst || !state || !bytes) return fmi2Error;
-    if (size < sizeof(StateHeader) + sizeof(Data))
+    if (!ours(state)) return not_ours(inst, "serialize FMU state");
+    if (size < sizeof(FmuState))
         return log_error(inst, fmi2Error, "serialize FMU state: %zu bytes are too few", size);
-    StateHeader header = {STATE_MAGIC, (uint32_t)sizeof(Data), {0}};
-    strncpy(header.guid, MODEL_GUID, sizeof header.guid - 1);
-    memcpy(bytes, &header, sizeof header);
-    memcpy(bytes + sizeof header, state, sizeof(Data));
+    memcpy(bytes, state, sizeof(FmuState));
     return fmi2OK;
 }
 
@@ -431,20 +470,17 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size
                                    fmi2FMUstate *state) {
     Instance *inst = c;
     if (!inst || !state) return fmi2Error;
-    StateHeader header;
-    Data data;
-    if (!bytes || size != sizeof header + sizeof data)
+    FmuState incoming, *copy = *state;
+    if (!bytes || size != sizeof incoming)
         return log_error(inst, fmi2Error,
                          "deserialize FMU state: not a state of this FMU (%zu bytes): refused",
                          size);
-    memcpy(&header, bytes, sizeof header);
-    memcpy(&data, bytes + sizeof header, sizeof data);
-    if (header.magic != STATE_MAGIC || header.size != sizeof data ||
-        strncmp(header.guid, MODEL_GUID, sizeof header.guid) != 0 || !valid_data(&data))
-        return log_error(inst, fmi2Error, "deserialize FMU state: not a state of this FMU: refused");
-    Data *copy = *state ? *state : malloc(sizeof *copy);
+    memcpy(&incoming, bytes, sizeof incoming);
+    if (!ours(&incoming) || !valid_data(&incoming.d) || (copy && !ours(copy)))
+        return not_ours(inst, "deserialize FMU state");
+    if (!copy) copy = malloc(sizeof *copy);
     if (!copy) return log_error(inst, fmi2Error, "deserialize FMU state: out of memory");
-    *copy = data;
+    memcpy(copy, &incoming, sizeof *copy);
     *state = copy;
     return fmi2OK;
 }
@@ -496,6 +532,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
                "communication point %s s is not the FMU's time %s s (only setFMUstate moves the "
                "time)",
                a, b);
+    }
+    if (isfinite(t) && isfinite(h) && !isfinite(t + h)) {
+        format_real(a, t + h);
+        append(problems, "the step would end at t + h = %s s: the time must stay finite", a);
     }
     model_problems(inst, problems);
     if (!problems[0] && model_step(inst, t, h, problems) == 0) {

@@ -45,10 +45,14 @@ typedef struct {
 typedef struct {
     Data d;
     ModelCache cache; /* derived data (discretizations): not part of the FMU state */
-    char instance_name[128];
-    const fmi2CallbackFunctions *functions;
+    char *instance_name; /* a copy, whole (the host's string is only valid in fmi2Instantiate) */
+    /* the host's callbacks, copied: the struct fmi2Instantiate points to may not outlive it */
+    fmi2CallbackLogger logger;
+    fmi2ComponentEnvironment environment;
     int logging_on;
     char message[MESSAGE_SIZE]; /* the message being composed (no allocation while stepping) */
+    char *log_text;  /* "<instance name>: <message>" with '%' escaped, log_size bytes */
+    size_t log_size;
 } Instance;
 
 /* ---- model interface (one model source implements it) ------------------------------------ */
