@@ -391,6 +391,9 @@ typedef struct {
     char guid[48];
 } StateHeader;
 
+/* MODEL_GUID and its NUL fit the header (C99: a negative array size fails the build). */
+typedef char guid_fits_the_header[sizeof MODEL_GUID <= sizeof ((StateHeader *)0)->guid ? 1 : -1];
+
 /* An FMU state, in memory and serialized (the same bytes): the header tells a state of this
  * model from one of another FMU before its Data (of another size) is read or written. */
 typedef struct {
