@@ -87,3 +87,21 @@ def test_the_c_zoh_is_the_runtimes_on_every_table_entry(designed, c_zoh, name) -
             assert relative(ad_c, ad_py) < 1e-11 and relative(bd_c, bd_py[:, 0]) < 1e-11, rho
             for ad, bd in ((ad_py, bd_py[:, 0]), (ad_c, bd_c)):
                 assert relative(ad, exact[:n, :n]) < 1e-10 and relative(bd, exact[:n, n]) < 1e-10
+
+
+def test_the_c_zoh_refuses_a_step_where_the_runtimes_scaling_overflows(c_zoh) -> None:
+    """x' = u over h: ||[[0, h], [0, 0]]||_1 = h. From h = 2^1022 the scaling 2^s of expm is
+    2^1024: Python's 2.0**s raises OverflowError (the doStep discards); the C refuses too instead
+    of dividing by inf (which gave Ad = 1, Bd = 0: a wrong step accepted)."""
+    a, b = np.zeros((1, 1)), np.ones((1, 1))
+    for h in (1.5 * 2.0**1021, 2.0**1022, 1.5 * 2.0**1022):
+        try:
+            ad_py, bd_py = zoh(a, b, h)
+        except OverflowError:
+            ad_py = None
+        out = subprocess.run([c_zoh], input=f"1 {h!r}\n0.0 1.0\n", capture_output=True, text=True)
+        if ad_py is None:
+            assert out.returncode == 2, (h, out.stdout)
+        else:
+            ad_c, bd_c = run_c(c_zoh, a, b[:, 0], h)
+            assert np.array_equal(ad_c, ad_py) and np.array_equal(bd_c, bd_py[:, 0]), h

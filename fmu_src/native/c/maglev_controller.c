@@ -68,8 +68,10 @@ static void at(const ControllerTable *tab, double rho, Matrices *m) {
     m->D = (1 - t) * tab->D[i] + t * tab->D[i + 1];
 }
 
-/* (Ad, Bd) for (h, rho), from the cache or computed; NULL if not finite. */
-static const ZohEntry *discrete(Instance *inst, int k, const Matrices *m, double rho, double h) {
+/* (Ad, Bd) for (h, rho), from the cache or computed; NULL (the reason in `why`) if they cannot
+ * be computed. */
+static const ZohEntry *discrete(Instance *inst, int k, const Matrices *m, double rho, double h,
+                                char *why) {
     const ControllerTable *tab = &TABLES[k];
     double key = scheduled(tab) ? clip(tab, rho) : 0.0;
     ZohEntry *entries = inst->cache.entries[k];
@@ -78,7 +80,12 @@ static const ZohEntry *discrete(Instance *inst, int k, const Matrices *m, double
     ZohEntry *slot = &entries[inst->cache.next[k]];
     inst->cache.next[k] = (inst->cache.next[k] + 1) % ZOH_CACHE;
     slot->valid = 0;
-    if (zoh(tab->order, m->A, m->B, h, slot->ad, slot->bd, inst->cache.work) != 0) return NULL;
+    int status = zoh(tab->order, m->A, m->B, h, slot->ad, slot->bd, inst->cache.work);
+    if (status != 0) {
+        append(why, status == -1 ? "expm: matrix has non-finite entries"
+                                 : "expm: ||A h||_1 >= 2^1022: the scaling 2^s overflows");
+        return NULL;
+    }
     slot->h = h;
     slot->rho = key;
     slot->valid = 1;
@@ -214,11 +221,8 @@ int model_step(Instance *inst, double t, double h, char *why) {
             for (int k = 0; k < n; k++) x0[k] = m.C[k] * (s->tau - m.D * e) / cc;
     }
 #endif
-    const ZohEntry *z = discrete(inst, mode, &m, rho, h);
-    if (!z) {
-        append(why, "expm: matrix has non-finite entries");
-        return -1;
-    }
+    const ZohEntry *z = discrete(inst, mode, &m, rho, h, why);
+    if (!z) return -1;
     for (int i = 0; i < n; i++) x[i] = dot(n, &z->ad[i * n], x0) + z->bd[i] * e;
     double tau = dot(n, m.C, x) + m.D * e;
     if (I(anti_windup) && fabs(tau) > P(tau_max)) {

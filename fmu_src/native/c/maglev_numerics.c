@@ -67,11 +67,12 @@ int expm(int n, const double *a, double *out, double *work) {
     }
     if (!isfinite(norm)) return -1;
     int s = 0;
-    if (norm > 0.5) {
+    if (norm > 0.5 && isfinite(norm / 0.5)) { /* (C leaves frexp's exponent of inf open) */
         frexp(norm / 0.5, &s);
         if (s < 0) s = 0;
     }
     double scale = pow(2.0, s);
+    if (!isfinite(scale)) return -2; /* 2^1024: Python's 2.0**s raises OverflowError */
     double *x = work, *power = work + nn, *next = work + 2 * nn, *num = work + 3 * nn,
            *den = work + 4 * nn;
     for (int i = 0; i < nn; i++) x[i] = a[i] / scale;
@@ -104,7 +105,8 @@ int zoh(int n, const double *a, const double *b, double h, double *ad, double *b
         for (int j = 0; j < n; j++) aug[i * m + j] = a[i * n + j] * h;
         aug[i * m + n] = b[i] * h;
     }
-    if (expm(m, aug, e, work + 2 * m * m) != 0) return -1;
+    int status = expm(m, aug, e, work + 2 * m * m);
+    if (status != 0) return status;
     for (int i = 0; i < n; i++) {
         for (int j = 0; j < n; j++) ad[i * n + j] = e[i * m + j];
         bd[i] = e[i * m + n];

@@ -5,11 +5,12 @@
 #include <stdint.h>
 
 /* e^a of the n x n row-major `a` into `out` ([6/6] Pade, scaling and squaring, as
- * runtime.numerics.expm); `work` holds 5 n x n matrices. 0 on success, -1 if `a` is not finite. */
+ * runtime.numerics.expm); `work` holds 5 n x n matrices. 0 on success, -1 if `a` is not finite,
+ * -2 if the scaling 2^s overflows (||a||_1 >= 2^1022). */
 int expm(int n, const double *a, double *out, double *work);
 
 /* Exact ZOH of x' = a x + b u (n states, one input) for the step h [s]: ad (n x n), bd (n).
- * `work` holds 7 (n+1) x (n+1) matrices. 0 on success, -1 if not finite. */
+ * `work` holds 7 (n+1) x (n+1) matrices. 0 on success, else expm's error. */
 int zoh(int n, const double *a, const double *b, double h, double *ad, double *bd, double *work);
 
 /* rho = |theta - theta_final| wrapped to [0, pi] [rad]. */
