@@ -74,6 +74,15 @@ def test_communication_point_must_be_the_fmus_time(fmus, open_fmu, name: str) ->
     assert f.step(2 * H, H) == 0  # the master's k·h (rounding differs from 0.1 + 0.1)
 
 
+@pytest.mark.parametrize("name", ["SlewReference", "MagLevPlant"])
+def test_a_step_must_end_at_a_finite_time(fmus, open_fmu, name: str) -> None:
+    """Both kinds: t + h = inf is refused (an FMU at an infinite time could not be restored)."""
+    f: Fmu = open_fmu(fmus[name], "huge").init(t0=1.7e308)
+    assert f.step(1.7e308, 1.7e308) == DISCARD
+    assert any("the step would end at t + h = inf s" in m for m in f.errors()), f.errors()
+    assert f.step(1.7e308, 1.0) == 0  # the time did not move
+
+
 def test_set_fmu_state_moves_the_time(fmus, open_fmu) -> None:
     f: Fmu = open_fmu(fmus["SlewReference"], "state").init(t0=30.0)
     state = f.fmu.getFMUstate()

@@ -211,6 +211,12 @@ class SlaveBase(Fmi2Slave):
                 f"communication point {current_time!r} s is not the FMU's time {self._time!r} s "
                 "(only setFMUstate moves the time)"
             )
+        if math.isfinite(current_time) and math.isfinite(step_size):
+            end = current_time + step_size
+            if not math.isfinite(end):
+                problems.append(
+                    f"the step would end at t + h = {end!r} s: the time must stay finite"
+                )
         problems += self._problems()
         if problems:
             self.log_error(
