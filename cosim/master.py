@@ -24,19 +24,26 @@ or closes FMUs, SIGINT and SIGTERM only set a flag (StopRequest); the loop check
 communication step, terminates and frees the instances and raises errors.Interrupted from its
 own code.
 
-Value references are resolved once per FMU; per step the master only fills preallocated ctypes
-arrays and calls fmi2SetReal / fmi2DoStep / fmi2GetReal. Instances are kept and reused with
-fmi2Reset for the next run.
+Per-step path. Value references are resolved once per FMU. The three FMUs of a loop share one
+ctypes array of every signal (Bus; SIGNALS order): each FMU's outputs and inputs are windows in
+it, so fmi2GetReal writes where the next fmi2SetReal reads and the master copies no value. The 8
+calls of a step are C functions of the FMU's library called through ctypes with their arguments
+prebuilt (functools.partial of the pointer, no argtypes: fmpy's checked wrappers cost 3 times
+as much), the master checks each status itself and raises what those wrappers raise. After each
+step the bus is kept as bytes; the trajectory is assembled from them with numpy at the end.
+Instances are kept and reused with fmi2Reset for the next run.
 """
 
 from __future__ import annotations
 
+import ctypes
 import json
 import shutil
 import signal
 import threading
 from collections import deque
 from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -69,6 +76,11 @@ from .scenario import Scenario
 from .trajectory import COLUMNS, Trajectory
 
 ORDERS = ("gauss-seidel", "jacobi")
+SIGNALS = REFERENCE_OUTPUTS + PLANT_OUTPUTS + CONTROLLER_OUTPUTS
+"""The bus of a loop: every FMU output once; the controller's and the plant's inputs are runs in
+it (CONTROLLER_INPUTS = θ_ref, θ_final, θ; PLANT_INPUTS = τ_cmd)."""
+HELD = ("tau_cmd", "tau_applied", "rho")
+"""Gauss-Seidel columns of row k read after the step from t_k (held on [t_k, t_k+1))."""
 FMI2_WARNING = 1
 """Lowest status of an FMU log message the master keeps (fmi2Warning; fmi2OK messages dropped)."""
 KEPT_MESSAGES = 20
@@ -160,16 +172,40 @@ def typed_parameter(
     raise FmuError(f"{fmu}: parameter {name} = {value!r} is invalid: allowed {allowed}")
 
 
+class Bus:
+    """The memory a master shares with its FMUs: the signal values `values` (a ctypes array in
+    the order of `names`) and the clock passed to fmi2DoStep (`time` and `step`, c_double [s])."""
+
+    def __init__(self, names: Sequence[str]) -> None:
+        self.names = tuple(names)
+        self.values = (fmi2Real * len(self.names))()
+        self.time, self.step = fmi2Real(), fmi2Real()
+
+    def window(self, names: Sequence[str]) -> ctypes.Array:
+        """The ctypes array over `values` of the signals `names` (a run of consecutive names)."""
+        start = self.names.index(names[0]) if names else 0
+        if tuple(names) != self.names[start : start + len(names)]:
+            raise ValueError(f"signals {list(names)} are not consecutive in the bus {self.names}")
+        size = ctypes.sizeof(fmi2Real)
+        return (fmi2Real * len(names)).from_buffer(self.values, start * size)
+
+
 class Slave:
     """One co-simulation FMU instance with its real inputs and outputs resolved to value references.
 
-    `inputs`/`outputs`: variable names, in the order of the `u`/`y` ctypes arrays.
+    `inputs`/`outputs`: variable names, in the order of the `u`/`y` ctypes arrays; these are
+    windows in `bus` (a master's shared Bus, see the module docstring; default: a Bus of its own).
+    `set_real`, `do_step` and `get_real` are the FMU's fmi2SetReal(u), fmi2DoStep(bus.time,
+    bus.step) and fmi2GetReal(y) with their arguments bound: they return the fmi2Status and raise
+    nothing (see `refused`).
     Logging is on: the FMU's messages of status fmi2Warning or worse reach the master's own
     logger callback (no fmpy logger proxy), which keeps the newest KEPT_MESSAGES in `messages`;
     a failing call's FmuError quotes them.
     """
 
-    def __init__(self, path: Path, inputs: Sequence[str], outputs: Sequence[str]) -> None:
+    def __init__(
+        self, path: Path, inputs: Sequence[str], outputs: Sequence[str], bus: Bus | None = None
+    ) -> None:
         path = Path(path)
         if not path.is_file():
             raise FmuError(f"FMU not found: {path}")
@@ -180,8 +216,8 @@ class Slave:
         out_vr = [self._vr(n, "output") for n in outputs]
         self.u_vr = (fmi2ValueReference * len(in_vr))(*in_vr)
         self.y_vr = (fmi2ValueReference * len(out_vr))(*out_vr)
-        self.u = (fmi2Real * len(in_vr))()
-        self.y = (fmi2Real * len(out_vr))()
+        self.bus = Bus((*inputs, *outputs)) if bus is None else bus
+        self.u, self.y = self.bus.window(inputs), self.bus.window(outputs)
         # native FMUs need no execution tool (the pythonfmu ones: a Python)
         self.kind = "pythonfmu" if self.description.coSimulation.needsExecutionTool else "native"
         self._unzip = extract(str(path))
@@ -201,6 +237,14 @@ class Slave:
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
         self._fresh = True
+        dll, component = self.fmu.dll, ctypes.c_void_p(self.fmu.component)
+        self.set_real = partial(
+            dll["fmi2SetReal"], component, self.u_vr, ctypes.c_size_t(len(self.u)), self.u
+        )
+        self.get_real = partial(
+            dll["fmi2GetReal"], component, self.y_vr, ctypes.c_size_t(len(self.y)), self.y
+        )
+        self.do_step = partial(dll["fmi2DoStep"], component, self.bus.time, self.bus.step, fmi2True)
 
     def _log(self, env: object, name: bytes, status: int, category: bytes, message: bytes) -> None:
         """fmi2CallbackLogger: keep messages of status >= fmi2Warning. The FMU passes the
@@ -215,6 +259,16 @@ class Slave:
         said = "; ".join(dict.fromkeys(self.messages)) or "the FMU logged no reason"
         self.messages.clear()
         return FmuError(f"{self.name}: {what} failed: {str(exc).rstrip('.')}: {said}")
+
+    def refused(self, function: str, status: int) -> Exception:
+        """What fmpy's checked wrapper raises when `function` ("fmi2SetReal", "fmi2DoStep",
+        "fmi2GetReal") returns `status` > fmi2Warning: FMICallException; for fmi2DoStep as the
+        FmuError of `failure` with the step (bus.time, bus.step) and the FMU's messages."""
+        exc = FMICallException(function=function, status=status)
+        if function != "fmi2DoStep":
+            return exc
+        t, h = self.bus.time.value, self.bus.step.value
+        return self.failure(f"doStep(t = {t:g} s, h = {h:g} s)", exc)
 
     def _vr(self, name: str, causality: str) -> int:
         v = self.variables.get(name)
@@ -251,11 +305,11 @@ class Slave:
             setter([v.valueReference], [value])
         self.fmu.setupExperiment(startTime=0.0)
         self.fmu.enterInitializationMode()
-        if inputs:
+        if inputs:  # fmpy's checked calls (once per run)
             self.u[:] = inputs
-            self.set()
+            self.fmu.setReal(list(self.u_vr), list(self.u))
         self.fmu.exitInitializationMode()
-        self.get()
+        self.y[:] = self.fmu.getReal(list(self.y_vr))
 
     def _typed(self, name: str, value: float | int | bool | str) -> float | int | bool | str:
         return typed_parameter(self.variables, self.path.name, name, value)
@@ -269,18 +323,19 @@ class Slave:
 
     def set(self) -> None:
         """Write the input array `u` to the FMU."""
-        self.fmu.fmi2SetReal(self.fmu.component, self.u_vr, len(self.u), self.u)
+        if (status := self.set_real()) > FMI2_WARNING:
+            raise self.refused("fmi2SetReal", status)
 
     def get(self) -> None:
         """Read the FMU outputs into the array `y`."""
-        self.fmu.fmi2GetReal(self.fmu.component, self.y_vr, len(self.y), self.y)
+        if (status := self.get_real()) > FMI2_WARNING:
+            raise self.refused("fmi2GetReal", status)
 
     def step(self, t: float, h: float) -> None:
         """doStep(t, h) [s], then read the outputs."""
-        try:
-            self.fmu.fmi2DoStep(self.fmu.component, t, h, fmi2True)
-        except FMICallException as e:
-            raise self.failure(f"doStep(t = {t:g} s, h = {h:g} s)", e) from None
+        self.bus.time.value, self.bus.step.value = t, h
+        if (status := self.do_step()) > FMI2_WARNING:
+            raise self.refused("fmi2DoStep", status)
         self.get()
 
     def close(self) -> None:
@@ -302,6 +357,7 @@ class CoSimulation:
     def __init__(self, fmus: Path) -> None:
         self.fmus = Path(fmus)
         self._slaves: dict[str, Slave] = {}
+        self.bus = Bus(SIGNALS)
 
     def slave(self, model: str) -> Slave:
         """The instance of `model` (e.g. "MagLevPlant"), created on first use."""
@@ -312,7 +368,7 @@ class CoSimulation:
                 io = ((), REFERENCE_OUTPUTS)
             else:
                 io = (CONTROLLER_INPUTS, CONTROLLER_OUTPUTS)
-            self._slaves[model] = Slave(self.fmus / f"{model}.fmu", *io)
+            self._slaves[model] = Slave(self.fmus / f"{model}.fmu", *io, bus=self.bus)
         return self._slaves[model]
 
     def run(
@@ -340,7 +396,7 @@ class CoSimulation:
         if order not in ORDERS:
             raise FmuError(f"order {order!r} is invalid: allowed {', '.join(ORDERS)}")
         n, h = scenario.n_steps, scenario.step
-        rows = np.empty((n + 1, len(COLUMNS)))
+        frames: list[bytes] = []
         done = 0
         with StopRequest(should_stop) as stop:
             ref, ctrl, plant = (
@@ -353,7 +409,8 @@ class CoSimulation:
             )
             if not stop():
                 loop = self._jacobi if order == "jacobi" else self._gauss_seidel
-                done = loop(ref, ctrl, plant, rows, h, stop)
+                self.bus.step.value = h
+                done = loop(ref, ctrl, plant, n, frames, stop)
             if stop():
                 signum = stop.take()
                 self.close()
@@ -361,7 +418,7 @@ class CoSimulation:
                 raise Interrupted(
                     signum, f"{controller} run stopped by {by} after {done} of {n + 1} steps"
                 )
-        return Trajectory(*rows.T.copy())
+        return Trajectory(*self._rows(frames, h, HELD if order == "gauss-seidel" else ()).T.copy())
 
     def kind(self, controller: str) -> str:
         """The FMU kind (interface.FMU_KINDS) of `controller`'s loop; "mixed" if its three FMUs
@@ -391,50 +448,97 @@ class CoSimulation:
             )
         return info
 
+    # The loops call the bound FMI functions inline (no Python call between them: a method per
+    # call cost about 0.1 µs each) and keep the bus after every row (bytes: 0.12 µs).
+
     @staticmethod
     def _gauss_seidel(
-        ref: Slave, ctrl: Slave, plant: Slave, rows: np.ndarray, h: float, stop: StopRequest
+        ref: Slave, ctrl: Slave, plant: Slave, n: int, frames: list[bytes], stop: StopRequest
     ) -> int:
-        """Rows 0..N (see the module docstring); returns the number of rows done."""
-        ry, cu, cy, pu, py = ref.y, ctrl.u, ctrl.y, plant.u, plant.y
-        for k in range(len(rows)):
-            if stop():
+        """Rows 0..N (see the module docstring): appends the bus after initialization and after
+        every row's steps to `frames`; returns the number of rows done."""
+        ok, clock, h = FMI2_WARNING, ctrl.bus.time, ctrl.bus.step.value
+        keep, snapshot = frames.append, memoryview(ctrl.bus.values).tobytes
+        c_set, c_step, c_get = ctrl.set_real, ctrl.do_step, ctrl.get_real
+        p_set, p_step, p_get = plant.set_real, plant.do_step, plant.get_real
+        r_step, r_get = ref.do_step, ref.get_real
+        polled = stop.should_stop is not None
+        keep(snapshot())
+        for k in range(n + 1):
+            if stop.requested or (polled and stop()):
                 return k
-            t = k * h
-            cu[0], cu[1], cu[2] = ry[0], ry[1], py[0]
-            row = rows[k]
-            row[0], row[1], row[2], row[3], row[6] = t, ry[0], py[0], py[1], py[3]
-            ctrl.set()
-            ctrl.step(t, h)
-            pu[0] = cy[0]
-            plant.set()
-            plant.step(t, h)
-            ref.step(t, h)
-            row[4], row[5], row[7] = cy[0], py[2], cy[1]
-        return len(rows)
+            clock.value = k * h
+            if (status := c_set()) > ok:
+                raise ctrl.refused("fmi2SetReal", status)
+            if (status := c_step()) > ok:
+                raise ctrl.refused("fmi2DoStep", status)
+            if (status := c_get()) > ok:
+                raise ctrl.refused("fmi2GetReal", status)
+            if (status := p_set()) > ok:
+                raise plant.refused("fmi2SetReal", status)
+            if (status := p_step()) > ok:
+                raise plant.refused("fmi2DoStep", status)
+            if (status := p_get()) > ok:
+                raise plant.refused("fmi2GetReal", status)
+            if (status := r_step()) > ok:
+                raise ref.refused("fmi2DoStep", status)
+            if (status := r_get()) > ok:
+                raise ref.refused("fmi2GetReal", status)
+            keep(snapshot())
+        return n + 1
 
     @staticmethod
     def _jacobi(
-        ref: Slave, ctrl: Slave, plant: Slave, rows: np.ndarray, h: float, stop: StopRequest
+        ref: Slave, ctrl: Slave, plant: Slave, n: int, frames: list[bytes], stop: StopRequest
     ) -> int:
-        """Rows 0..N in Jacobi order (see run); returns the number of rows done."""
-        ry, cu, cy, pu, py = ref.y, ctrl.u, ctrl.y, plant.u, plant.y
-        n = len(rows) - 1
+        """Rows 0..N in Jacobi order (see run): appends the bus of every row, after the inputs
+        are set, to `frames`; returns the number of rows done."""
+        ok, clock, h = FMI2_WARNING, ctrl.bus.time, ctrl.bus.step.value
+        keep, snapshot = frames.append, memoryview(ctrl.bus.values).tobytes
+        c_set, c_step, c_get = ctrl.set_real, ctrl.do_step, ctrl.get_real
+        p_set, p_step, p_get = plant.set_real, plant.do_step, plant.get_real
+        r_step, r_get = ref.do_step, ref.get_real
+        polled = stop.should_stop is not None
         for k in range(n + 1):
-            if stop():
+            if stop.requested or (polled and stop()):
                 return k
-            t = k * h
-            cu[0], cu[1], cu[2] = ry[0], ry[1], py[0]
-            pu[0] = cy[0]
-            ctrl.set()
-            plant.set()
-            plant.get()  # τ_applied = sat(τ_cmd) follows the new input (direct feedthrough)
-            rows[k] = t, ry[0], py[0], py[1], pu[0], py[2], py[3], cy[1]
-            if k < n:
-                ctrl.step(t, h)
-                plant.step(t, h)
-                ref.step(t, h)
+            if (status := c_set()) > ok:
+                raise ctrl.refused("fmi2SetReal", status)
+            if (status := p_set()) > ok:
+                raise plant.refused("fmi2SetReal", status)
+            # τ_applied = sat(τ_cmd) follows the new input (direct feedthrough)
+            if (status := p_get()) > ok:
+                raise plant.refused("fmi2GetReal", status)
+            keep(snapshot())
+            if k == n:
+                break
+            clock.value = k * h
+            if (status := c_step()) > ok:
+                raise ctrl.refused("fmi2DoStep", status)
+            if (status := c_get()) > ok:
+                raise ctrl.refused("fmi2GetReal", status)
+            if (status := p_step()) > ok:
+                raise plant.refused("fmi2DoStep", status)
+            if (status := p_get()) > ok:
+                raise plant.refused("fmi2GetReal", status)
+            if (status := r_step()) > ok:
+                raise ref.refused("fmi2DoStep", status)
+            if (status := r_get()) > ok:
+                raise ref.refused("fmi2GetReal", status)
         return n + 1
+
+    @staticmethod
+    def _rows(frames: list[bytes], h: float, held: Sequence[str]) -> np.ndarray:
+        """The (rows, COLUMNS) array of a loop's bus frames: row k at t_k = k·h [s] from frame k;
+        the `held` columns from frame k+1 (one frame more than rows)."""
+        bus = np.frombuffer(b"".join(frames)).reshape(len(frames), len(SIGNALS))
+        n_rows = len(frames) - (1 if held else 0)
+        rows = np.empty((n_rows, len(COLUMNS)))
+        rows[:, 0] = np.arange(n_rows) * h
+        for j, name in enumerate(COLUMNS[1:], start=1):
+            i = SIGNALS.index(name)
+            rows[:, j] = bus[1:, i] if name in held else bus[:n_rows, i]
+        return rows
 
     def close(self) -> None:
         """Free every instance (SIGINT/SIGTERM deferred until they are freed)."""
