@@ -19,6 +19,10 @@ It designs the controllers once (maglev_lpv.design into a temporary folder), bui
 - campaigns (benchmarks.campaign): the paper campaign's 600 s ramps on Dask with 1 and 2 local
   worker processes (runs/s and their ratio, target ≥ 1.8) and the Dask overhead per run against
   a plain loop in one process (target < 10 % of a run);
+- native FMUs (benchmarks.native): the LPV ramp through the fmpy master with native vs
+  pythonfmu FMUs (ratio in the same run, target RTF ≥ 2000), the native per-step split (master,
+  FMI call overhead, FMU code) and the ecos command line's marginal cost per step (target
+  stepping RTF ≥ 20 000);
 - the main job (benchmarks.mainjob): `maglev-lpv paper` end to end with its stages.
 Every figure is a median over repeated runs with its spread; every comparison is a ratio of runs
 made alternately in the same process. Results go to benchmarks/results.json (or --out) and a

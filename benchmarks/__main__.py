@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-AREAS = ("synthesis", "cosim", "campaign", "paper")
+AREAS = ("synthesis", "cosim", "campaign", "native", "paper")
 DEFAULT_OUT = Path(__file__).parent / "results.json"
 
 
@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="maglev_bench_") as tmp:
         work = args.workdir or Path(tmp)
         data = None
-        if "cosim" in areas or "campaign" in areas:
+        if {"cosim", "campaign", "native"} & set(areas):
             from benchmarks.data import prepare
 
             print("== controller data: design + FMUs …", flush=True)
@@ -124,6 +124,11 @@ def main(argv: list[str] | None = None) -> int:
 
             print("== campaign: Dask throughput and overhead …", flush=True)
             res["campaign"] = campaign.run(data.fmus, args.quick, args.repeats, args.stop)
+        if "native" in areas and data is not None:
+            from benchmarks import native
+
+            print("== native FMUs: fmpy master vs pythonfmu, ecos command line …", flush=True)
+            res["native"] = native.run(data.fmus, data.controllers, args.repeats or 3, args.stop)
         if "paper" in areas:
             from benchmarks import mainjob
 

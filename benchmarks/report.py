@@ -228,6 +228,7 @@ def rows(res: dict[str, Any]) -> list[Row]:
             )
         )
     out += campaign_rows(res.get("campaign") or {})
+    out += _native_rows(res.get("native") or {})
     pj = res.get("paper") or {}
     if pj:
         med, spread, n = _t(pj["total_s"], "s", 1)
@@ -302,6 +303,75 @@ def campaign_rows(cp: dict[str, Any]) -> list[Row]:
             f"< {100 * t['overhead_share']['target']:g} % {_met(t['overhead_share']['met'])}",
         )
     )
+    return out
+
+
+def _native_rows(na: dict[str, Any]) -> list[Row]:
+    """benchmarks.native: both FMU kinds through the fmpy master, the split, ecos."""
+    if not na:
+        return []
+    out: list[Row] = []
+    for kind in ("native", "pythonfmu"):
+        d = na[kind]
+        med, spread, n = _t(d, "s", 3)
+        tgt = ""
+        if kind == "native":
+            tgt = f"RTF ≥ {na['targets']['rtf_fmpy']['target']:g} "
+            tgt += _met(na["targets"]["rtf_fmpy"]["met"])
+        out.append(
+            (
+                f"fmpy master, {kind} FMUs",
+                f"LPV {na['stop_s']:g} s ramp, {na['n_steps']} steps",
+                med,
+                f"{spread}; {d['us_per_step']:.2f} µs/step; RTF {d['rtf']:.0f} "
+                f"({d['rtf_min']:.0f}–{d['rtf_max']:.0f})",
+                n,
+                tgt,
+            )
+        )
+    out.append(
+        (
+            "native vs pythonfmu",
+            "wall ratio pythonfmu / native, same run",
+            *_t(na["ratio_pythonfmu_over_native"], "", 1),
+            "",
+        )
+    )
+    split = na["native_split_us_per_step"]
+    out.append(
+        (
+            "  native per-step split",
+            "µs/step",
+            f"{sum(split.values()):.2f} µs",
+            ", ".join(f"{k.replace('_', ' ')} {v:.2f}" for k, v in split.items()),
+            "",
+            "",
+        )
+    )
+    ecos = na.get("ecos_cli") or {}
+    if "error" in ecos:
+        out.append(("ecos command line", "native FMUs", "—", ecos["error"], "", ""))
+    for key, label in (("no_csv", "--noCsv"), ("csv", "CSV of every variable")):
+        d = ecos.get(key)
+        if not d:
+            continue
+        rtf = d["rtf_stepping"]
+        details = f"stepping RTF {rtf:.0f}" if rtf else "stepping RTF —"
+        details += f"; start-up {d['startup_s']:.3f} s; RTF incl. start {d['rtf_incl_start']:.0f}"
+        tgt = ""
+        if key == "no_csv":
+            tgt = f"stepping RTF ≥ {na['targets']['rtf_ecos_cli']['target']:g} "
+            tgt += _met(na["targets"]["rtf_ecos_cli"]["met"])
+        out.append(
+            (
+                f"ecos command line, {label}",
+                f"marginal cost per step ({d['steps'][1]} − {d['steps'][0]} steps)",
+                f"{d['us_per_step']:.2f} µs",
+                details,
+                str(d["seconds"][1]["n"]),
+                tgt,
+            )
+        )
     return out
 
 

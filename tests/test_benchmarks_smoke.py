@@ -9,7 +9,7 @@ import json
 from pathlib import Path
 
 import pytest
-from support import write_controllers
+from support import ecos_available, write_controllers
 
 
 @pytest.mark.slow
@@ -21,7 +21,7 @@ def test_benchmarks_run_at_tiny_sizes(tmp_path: Path, capsys: pytest.CaptureFixt
     rc = main(
         [
             "--only",
-            "synthesis,cosim",
+            "synthesis,cosim,native",
             "--repeats",
             "1",
             "--grids",
@@ -51,8 +51,16 @@ def test_benchmarks_run_at_tiny_sizes(tmp_path: Path, capsys: pytest.CaptureFixt
         assert d["max_theta_difference_rad"] < 1e-9, c
     split = res["cosim"]["split"]["lpv"]["group_fractions"]
     assert abs(sum(split.values()) - 1.0) < 1e-9 and split["slave code"] > 0
+    native = res["native"]
+    assert native["n_steps"] == 30 and native["native"]["n"] == native["pythonfmu"]["n"] == 1
+    assert set(native["native_split_us_per_step"]) == {"master", "fmi_call_overhead", "fmu_code"}
+    assert native["native_split_us_per_step"]["fmi_call_overhead"] > 0
+    if ecos_available():
+        assert native["ecos_cli"]["no_csv"]["steps"] == [10, 150]
+        assert native["ecos_cli"]["csv"]["startup_s"] > 0
     table = capsys.readouterr().out
     assert "| FMU path lpv |" in table and "RTF ≥ 500" in table and "design + certificate" in table
+    assert "| fmpy master, native FMUs |" in table and "RTF ≥ 2000" in table
     assert res["table_markdown"] in table
 
 
