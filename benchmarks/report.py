@@ -306,6 +306,11 @@ def campaign_rows(cp: dict[str, Any]) -> list[Row]:
     return out
 
 
+def _goal(label: str, target: dict[str, Any]) -> str:
+    """'<label> ≥ <target> **met**' (or missed) of a {"target", "met"} dict."""
+    return f"{label} ≥ {target['target']:g} {_met(target['met'])}"
+
+
 def _native_rows(na: dict[str, Any]) -> list[Row]:
     """benchmarks.native: both FMU kinds through the fmpy master, the split, ecos."""
     if not na:
@@ -314,10 +319,7 @@ def _native_rows(na: dict[str, Any]) -> list[Row]:
     for kind in ("native", "pythonfmu"):
         d = na[kind]
         med, spread, n = _t(d, "s", 3)
-        tgt = ""
-        if kind == "native":
-            tgt = f"RTF ≥ {na['targets']['rtf_fmpy']['target']:g} "
-            tgt += _met(na["targets"]["rtf_fmpy"]["met"])
+        tgt = _goal("RTF", na["targets"]["rtf_fmpy"]) if kind == "native" else ""
         out.append(
             (
                 f"fmpy master, {kind} FMUs",
@@ -358,10 +360,7 @@ def _native_rows(na: dict[str, Any]) -> list[Row]:
         rtf = d["rtf_stepping"]
         details = f"stepping RTF {rtf:.0f}" if rtf else "stepping RTF —"
         details += f"; start-up {d['startup_s']:.3f} s; RTF incl. start {d['rtf_incl_start']:.0f}"
-        tgt = ""
-        if key == "no_csv":
-            tgt = f"stepping RTF ≥ {na['targets']['rtf_ecos_cli']['target']:g} "
-            tgt += _met(na["targets"]["rtf_ecos_cli"]["met"])
+        tgt = _goal("stepping RTF", na["targets"]["rtf_ecos_cli"]) if key == "no_csv" else ""
         out.append(
             (
                 f"ecos command line, {label}",

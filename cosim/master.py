@@ -408,9 +408,8 @@ class CoSimulation:
                 scenario.controller_fmu_parameters(controller), (ref.y[0], ref.y[1], plant.y[0])
             )
             if not stop():
-                loop = self._jacobi if order == "jacobi" else self._gauss_seidel
                 self.bus.step.value = h
-                done = loop(ref, ctrl, plant, n, frames, stop)
+                done = self._loop(ref, ctrl, plant, n, frames, stop, order == "jacobi")
             if stop():
                 signum = stop.take()
                 self.close()
@@ -448,33 +447,50 @@ class CoSimulation:
             )
         return info
 
-    # The loops call the bound FMI functions inline (no Python call between them: a method per
-    # call cost about 0.1 µs each) and keep the bus after every row (bytes: 0.12 µs).
-
     @staticmethod
-    def _gauss_seidel(
-        ref: Slave, ctrl: Slave, plant: Slave, n: int, frames: list[bytes], stop: StopRequest
+    def _loop(
+        ref: Slave,
+        ctrl: Slave,
+        plant: Slave,
+        n: int,
+        frames: list[bytes],
+        stop: StopRequest,
+        jacobi: bool,
     ) -> int:
-        """Rows 0..N (see the module docstring): appends the bus after initialization and after
-        every row's steps to `frames`; returns the number of rows done."""
+        """Rows 0..N in Gauss-Seidel order (see the module docstring; the bus is appended to
+        `frames` after initialization and after every row's steps) or in Jacobi order (see run;
+        the bus of every row, after its inputs are set). Returns the number of rows done.
+
+        The bound FMI functions are called inline (a Python method per call cost about 0.1 µs
+        each); the bus is kept as bytes (0.12 µs per row)."""
         ok, clock, h = FMI2_WARNING, ctrl.bus.time, ctrl.bus.step.value
         keep, snapshot = frames.append, memoryview(ctrl.bus.values).tobytes
         c_set, c_step, c_get = ctrl.set_real, ctrl.do_step, ctrl.get_real
         p_set, p_step, p_get = plant.set_real, plant.do_step, plant.get_real
         r_step, r_get = ref.do_step, ref.get_real
         polled = stop.should_stop is not None
-        keep(snapshot())
+        if not jacobi:
+            keep(snapshot())
         for k in range(n + 1):
             if stop.requested or (polled and stop()):
                 return k
-            clock.value = k * h
             if (status := c_set()) > ok:
                 raise ctrl.refused("fmi2SetReal", status)
+            if jacobi:
+                if (status := p_set()) > ok:
+                    raise plant.refused("fmi2SetReal", status)
+                # τ_applied = sat(τ_cmd) follows the new input (direct feedthrough)
+                if (status := p_get()) > ok:
+                    raise plant.refused("fmi2GetReal", status)
+                keep(snapshot())
+                if k == n:
+                    break
+            clock.value = k * h
             if (status := c_step()) > ok:
                 raise ctrl.refused("fmi2DoStep", status)
             if (status := c_get()) > ok:
                 raise ctrl.refused("fmi2GetReal", status)
-            if (status := p_set()) > ok:
+            if not jacobi and (status := p_set()) > ok:
                 raise plant.refused("fmi2SetReal", status)
             if (status := p_step()) > ok:
                 raise plant.refused("fmi2DoStep", status)
@@ -484,47 +500,8 @@ class CoSimulation:
                 raise ref.refused("fmi2DoStep", status)
             if (status := r_get()) > ok:
                 raise ref.refused("fmi2GetReal", status)
-            keep(snapshot())
-        return n + 1
-
-    @staticmethod
-    def _jacobi(
-        ref: Slave, ctrl: Slave, plant: Slave, n: int, frames: list[bytes], stop: StopRequest
-    ) -> int:
-        """Rows 0..N in Jacobi order (see run): appends the bus of every row, after the inputs
-        are set, to `frames`; returns the number of rows done."""
-        ok, clock, h = FMI2_WARNING, ctrl.bus.time, ctrl.bus.step.value
-        keep, snapshot = frames.append, memoryview(ctrl.bus.values).tobytes
-        c_set, c_step, c_get = ctrl.set_real, ctrl.do_step, ctrl.get_real
-        p_set, p_step, p_get = plant.set_real, plant.do_step, plant.get_real
-        r_step, r_get = ref.do_step, ref.get_real
-        polled = stop.should_stop is not None
-        for k in range(n + 1):
-            if stop.requested or (polled and stop()):
-                return k
-            if (status := c_set()) > ok:
-                raise ctrl.refused("fmi2SetReal", status)
-            if (status := p_set()) > ok:
-                raise plant.refused("fmi2SetReal", status)
-            # τ_applied = sat(τ_cmd) follows the new input (direct feedthrough)
-            if (status := p_get()) > ok:
-                raise plant.refused("fmi2GetReal", status)
-            keep(snapshot())
-            if k == n:
-                break
-            clock.value = k * h
-            if (status := c_step()) > ok:
-                raise ctrl.refused("fmi2DoStep", status)
-            if (status := c_get()) > ok:
-                raise ctrl.refused("fmi2GetReal", status)
-            if (status := p_step()) > ok:
-                raise plant.refused("fmi2DoStep", status)
-            if (status := p_get()) > ok:
-                raise plant.refused("fmi2GetReal", status)
-            if (status := r_step()) > ok:
-                raise ref.refused("fmi2DoStep", status)
-            if (status := r_get()) > ok:
-                raise ref.refused("fmi2GetReal", status)
+            if not jacobi:
+                keep(snapshot())
         return n + 1
 
     @staticmethod
