@@ -29,7 +29,8 @@ ctypes array of every signal (Bus; SIGNALS order): each FMU's outputs and inputs
 it, so fmi2GetReal writes where the next fmi2SetReal reads and the master copies no value. The 8
 calls of a step are C functions of the FMU's library called through ctypes with their arguments
 prebuilt (functools.partial of the pointer, no argtypes: fmpy's checked wrappers cost 3 times
-as much), the master checks each status itself and raises what those wrappers raise. After each
+as much; native FMUs through ctypes.PyDLL, without releasing the GIL for a call of 0.1 to 1 µs),
+the master checks each status itself and raises what those wrappers raise. After each
 step the bus is kept as bytes; the trajectory is assembled from them with numpy at the end.
 Instances are kept and reused with fmi2Reset for the next run.
 """
@@ -238,6 +239,8 @@ class Slave:
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
         self._fresh = True
         dll, component = self.fmu.dll, ctypes.c_void_p(self.fmu.component)
+        if self.kind == "native":  # keeps the GIL: releasing it cost 8 % of a 4.6 µs step
+            dll = ctypes.PyDLL(None, handle=dll._handle)  # (its logger callback takes it again)
         self.set_real = partial(
             dll["fmi2SetReal"], component, self.u_vr, ctypes.c_size_t(len(self.u)), self.u
         )
