@@ -167,10 +167,12 @@ for path in json.loads(sys.argv[1]):  # one FMU per process (see the test)
 print(json.dumps(out))
 """
 CYCLES = 5000
-ALLOWED_BYTES_PER_CYCLE = {"pythonfmu": 1024, "native": 0}
+ALLOWED_BYTES_PER_CYCLE = {"pythonfmu": 1024, "native": 4096 / CYCLES}
 """pythonfmu, measured: 5.2 KB per cycle before the FIND_CLASS_KEY / resources-path fixes,
 0.1-0.3 KB after (below the Python level: tracemalloc's growth falls towards 0 with more
-cycles). native: not one page over 5000 cycles."""
+cycles). native: at most one page over all the cycles (measured 0 or 1 page, depending on
+where the allocator's arenas fall; a leak of the smallest malloc block, 32 bytes, per cycle
+would be 39 pages)."""
 
 
 @pytest.mark.slow
