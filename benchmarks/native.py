@@ -9,7 +9,8 @@ Per-step split of the native run (µs per communication step):
 - of which FMI call overhead: the ctypes cost of those 8 calls, measured on a bound call that
   does no work in the FMU (getReal of one parameter); FMU code = FMI calls − overhead;
 - master: the master's µs per step − FMI calls (status checks, stop flag, bus kept per row,
-  trajectory assembly).
+  trajectory assembly), from the ratio of the master's run to the bare loop timed alternately
+  with it in every repeat.
 The ecos command line (`ecos simulate` on the exported SSP) is timed as a process at two stop
 times, with and without its CSV of every variable (--noCsv): the difference divided by the
 difference in steps is the marginal cost of a step, without process start and FMU loading;
@@ -35,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.cosimulation import STEP_S, STOP_S, _per_step, ramp
-from benchmarks.timing import Stat, paired, repeat
+from benchmarks.timing import Stat, paired
 
 TARGET_RTF_FMPY = 2000.0
 TARGET_RTF_ECOS = 20000.0
@@ -161,12 +162,17 @@ def run(
             )
             out["pythonfmu"], out["native"] = _per_step(s_py, sc), _per_step(s_na, sc)
             out["ratio_pythonfmu_over_native"] = ratio.to_dict()
-            bare, _ = repeat(lambda: _bare_calls(na, sc, "lpv"), repeats)
+            # the bare calls timed alternately with the master's run: the split comes from the
+            # per-repeat ratio (separately timed medians differ by more than the master's share)
+            s_run, _, run_over_bare, *_ = paired(
+                lambda: na.run(sc, "lpv"), lambda: _bare_calls(na, sc, "lpv"), repeats
+            )
             overhead = _call_overhead(na, 200_000)
-        fmi = 1e6 * bare.median / sc.n_steps
+        total = 1e6 * s_run.median / sc.n_steps
+        fmi = total / run_over_bare.median
         call = CALLS_PER_STEP * overhead * 1e6
         out["native_split_us_per_step"] = {
-            "master": out["native"]["us_per_step"] - fmi,
+            "master": total - fmi,
             "fmi_call_overhead": call,
             "fmu_code": fmi - call,
         }
