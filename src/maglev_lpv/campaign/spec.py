@@ -239,10 +239,32 @@ def _flatten(source: str, table: dict, prefix: str = "") -> dict[str, dict]:
         if not isinstance(value, dict):
             _fail(source, f"parameters.{name}", value, f"a table with one of {', '.join(KINDS)}")
         if any(k in value for k in KINDS) or not any(isinstance(v, dict) for v in value.values()):
-            out[name] = value  # a distribution (parse_distribution names a wrong key)
+            entries = {name: value}  # a distribution (parse_distribution names a wrong key)
         else:
-            out.update(_flatten(source, value, f"{name}."))
+            entries = _flatten(source, value, f"{name}.")
+        for dotted, entry in entries.items():
+            if dotted in out:  # "plant.J" (quoted) and plant.J (dotted): two TOML keys, one name
+                _fail(
+                    source, f"parameters.{dotted}", entry, "one entry per parameter (given twice)"
+                )
+            out[dotted] = entry
     return out
+
+
+def _targets(name: str, controllers: tuple[str, ...]) -> set[str]:
+    """What the parameter `name` sets: scenario keys and controller FMU parameters
+    (controller/FMU parameter), to find two parameters that set the same thing."""
+    group, _, key = name.partition(".")
+    if name == AUTHORITY:
+        return {"plant.tau_max"}
+    if name == "anti_windup" or group == "controllers":
+        return {f"{c}/{key or name}" for c in controllers}
+    if group == "controller_parameters":
+        c, _, key = key.partition(".")
+        return {f"{c}/{key}"}
+    if group == "sensor":
+        return {name, *(f"{c}/{SENSOR_FMU[key]}" for c in controllers)}
+    return {name}
 
 
 def _check_name(source: str, name: str, controllers: tuple[str, ...]) -> None:
@@ -509,8 +531,18 @@ def parse_campaign(d: dict, name: str, source: str = "<campaign>", root: Path = 
     if not isinstance(params, dict) or not params:
         _fail(source, "parameters", params, "a non-empty table of name = distribution")
     parameters = []
+    set_by: dict[str, str] = {}  # target (see _targets) -> the parameter that sets it
     for pname, entry in _flatten(source, params).items():
         _check_name(source, pname, controllers)
+        for target in sorted(_targets(pname, controllers)):
+            if target in set_by:
+                _fail(
+                    source,
+                    f"parameters.{pname}",
+                    entry,
+                    f"a parameter no other one sets (parameters.{set_by[target]} sets {target})",
+                )
+            set_by[target] = pname
         dist = parse_distribution(source, pname, entry)
         if pname == AUTHORITY and not all(
             isinstance(v, float) and v > 0 for v in (*dist.possible(), dist.low) if v != -math.inf
