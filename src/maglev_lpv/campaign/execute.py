@@ -6,8 +6,10 @@ existing scheduler (`scheduler="tcp://host:port"`), whose workers must see the F
 same path and run with one thread (checked before any run). Each worker process keeps one
 CoSimulation per FMU folder: the FMU instances are made once and reset (fmi2Reset) between runs.
 
-A run that fails (an FMU refusing a value or discarding a step, a non-finite state, a worker that
-dies) becomes a row with status "failed" and its error; the campaign goes on. Ctrl-C / SIGTERM
+A run that fails (an FMU refusing a value or discarding a step, a non-finite state) becomes a row
+with status "failed" and its error; the campaign goes on. A run whose worker dies is retried by
+Dask on another worker, and becomes a failed row (KilledWorker) only after Dask's
+distributed.scheduler.allowed-failures deaths. Ctrl-C / SIGTERM
 stop it: the finished runs are in the journal, the running ones are cancelled, and a rerun does
 only what is missing.
 """
@@ -219,7 +221,8 @@ def execute(
                 try:
                     row = f.result()
                 except Exception as e:  # noqa: BLE001 (a dead worker, a lost task)
-                    row = failure_row(*futures[f], f"{type(e).__name__}: {e}")
+                    sample, scenario, controller = futures[f]
+                    row = failure_row(sample, controller, scenario, f"{type(e).__name__}: {e}")
                     row["seconds"], row["worker"] = None, ""
                 record(row)
                 done += 1
