@@ -15,7 +15,7 @@ from ..cosim.run import check_fmus
 from ..errors import CampaignError
 from ..outputs import check_output, locked
 from .execute import client, execute
-from .results import Journal, open_folder, read_journal, write_table
+from .results import Journal, manifest, open_folder, previous, read_journal, write_table
 from .spec import Campaign, resolve_campaign
 
 log = logging.getLogger(__name__)
@@ -74,9 +74,11 @@ def run_campaign(
     out = check_output(Path(out), inputs)
     if out.exists() and not out.is_dir():
         raise CampaignError(f"--out = {str(out)!r} is invalid: it is a file, allowed a folder")
+    new = manifest(spec, fmus)
+    previous(out, new)  # another campaign's folder: refused before a cluster starts
     n = min(workers or default_workers(), spec.n_runs)
     with client(scheduler, n) as c, locked(out):
-        manifest = open_folder(out, spec, fmus, Path(spec.source) if source else None)
+        record = open_folder(out, new, Path(spec.source) if source else None)  # checked again
         finished = read_journal(out)
         todo = [
             (sample, scenario, controller)
@@ -98,7 +100,7 @@ def run_campaign(
         ran = failed = 0
         try:
             ran, failed = execute(
-                c, fmus, manifest["fmu_sha256"], todo, spec.success, journal.append, progress
+                c, fmus, record["fmu_sha256"], todo, spec.success, journal.append, progress
             )
         finally:
             journal.close()
@@ -119,6 +121,6 @@ def run_campaign(
         if table.num_rows == spec.n_runs:
             from .report import write_report
 
-            report = write_report(out, spec, table, manifest)
+            report = write_report(out, spec, table, record)
             log.info("wrote %s", report)
     return CampaignResult(out, table, report, spec.n_runs, ran, failed)

@@ -78,12 +78,10 @@ def manifest(campaign: Campaign, fmus: Path) -> dict:
     }
 
 
-def open_folder(out: Path, campaign: Campaign, fmus: Path, source: Path | None) -> dict:
-    """Start or continue `out`: write campaign.json (and the copy of the file) if new, else
-    check that it belongs to this campaign and these FMUs. Returns the manifest."""
-    out.mkdir(parents=True, exist_ok=True)
-    new = manifest(campaign, fmus)
-    path = out / MANIFEST
+def previous(out: Path, new: dict) -> dict | None:
+    """The manifest of an earlier invocation in `out` (None: there is none); CampaignError if
+    it belongs to another campaign file or other FMUs than the manifest `new`."""
+    path = Path(out) / MANIFEST
     if path.exists():
         try:
             old = json.loads(path.read_text(encoding="utf-8"))
@@ -97,6 +95,18 @@ def open_folder(out: Path, campaign: Campaign, fmus: Path, source: Path | None) 
                 "differ): allowed the same campaign file and FMUs, or another --out"
             )
         return old
+    return None
+
+
+def open_folder(out: Path, new: dict, source: Path | None) -> dict:
+    """Start or continue `out` for the manifest `new`: write campaign.json (and the copy of the
+    campaign file `source`) if new, else check that it belongs to the same campaign and FMUs
+    (see previous). Returns the manifest."""
+    out.mkdir(parents=True, exist_ok=True)
+    old = previous(out, new)
+    if old is not None:
+        return old
+    path = out / MANIFEST
     if source is not None:
         (out / COPY).write_bytes(Path(source).read_bytes())
     with output_file(path, field="campaign.json") as tmp:
