@@ -246,15 +246,25 @@ DEFAULTS = Scenario("defaults", ("lpv",))
 """A scenario with every default; the parser takes its defaults from here."""
 
 
-def _fail(source: str, key: str, value: object, allowed: str) -> None:
-    raise ScenarioError(f"{source}: {key} = {value!r} is invalid: allowed {allowed}")
+def fail(
+    source: str, key: str, value: object, allowed: str, error: type[Exception] = ScenarioError
+) -> None:
+    """Raise `error` naming the file, the key, the value and what is allowed."""
+    raise error(f"{source}: {key} = {value!r} is invalid: allowed {allowed}")
 
 
-def _check_keys(source: str, section: str, table: dict, allowed: tuple[str, ...]) -> None:
+def check_keys(
+    source: str,
+    section: str,
+    table: dict,
+    allowed: tuple[str, ...],
+    error: type[Exception] = ScenarioError,
+) -> None:
+    """Raise `error` for the first key of `table` (a [section] of the file) not in `allowed`."""
     for key in table:
         if key not in allowed:
             where = f"[{section}] " if section else ""
-            raise ScenarioError(
+            raise error(
                 f"{source}: unknown key {where}{key!r}: allowed keys are {', '.join(allowed)}"
             )
 
@@ -262,7 +272,7 @@ def _check_keys(source: str, section: str, table: dict, allowed: tuple[str, ...]
 def _number(source: str, key: str, value: object, positive: bool = False) -> float:
     ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
     if not ok or (positive and value <= 0):
-        _fail(source, key, value, "a finite number > 0" if positive else "a finite number")
+        fail(source, key, value, "a finite number > 0" if positive else "a finite number")
     return float(value)
 
 
@@ -271,30 +281,30 @@ def _number_or_bool(source: str, key: str, value: object) -> float | bool:
         return value
     ok = isinstance(value, int | float) and math.isfinite(value)
     if not ok:
-        _fail(source, key, value, "a finite number or true/false")
+        fail(source, key, value, "a finite number or true/false")
     return float(value)
 
 
 def _bool(source: str, key: str, value: object) -> bool:
     if not isinstance(value, bool):
-        _fail(source, key, value, "true or false")
+        fail(source, key, value, "true or false")
     return value
 
 
 def _table(source: str, key: str, value: object) -> dict:
     if not isinstance(value, dict):
-        _fail(source, key, value, "a table")
+        fail(source, key, value, "a table")
     return value
 
 
 def _integer(source: str, key: str, value: object, low: int, high: int) -> int:
     if not (isinstance(value, int) and not isinstance(value, bool) and low <= value <= high):
-        _fail(source, key, value, f"an integer in [{low}, {high}]")
+        fail(source, key, value, f"an integer in [{low}, {high}]")
     return value
 
 
 def _sensor(source: str, d: dict) -> dict[str, float | int]:
-    _check_keys(source, "sensor", d, SENSOR_KEYS)
+    check_keys(source, "sensor", d, SENSOR_KEYS)
     sensor: dict[str, float | int] = {}
     for key, value in d.items():
         if key == "seed":
@@ -304,27 +314,27 @@ def _sensor(source: str, d: dict) -> dict[str, float | int]:
         else:
             sensor[key] = x = _number(source, f"sensor.{key}", value)
             if key == "noise_deg" and x < 0:
-                _fail(source, "sensor.noise_deg", x, "a finite number >= 0")
+                fail(source, "sensor.noise_deg", x, "a finite number >= 0")
             if abs(x) > MAX_ANGLE_DEG:
-                _fail(source, f"sensor.{key}", x, f"|{key}| <= {MAX_ANGLE_DEG:g}")
+                fail(source, f"sensor.{key}", x, f"|{key}| <= {MAX_ANGLE_DEG:g}")
     return sensor
 
 
 def _reference(source: str, d: dict) -> Reference:
-    _check_keys(source, "reference", d, REFERENCE_KEYS)
+    check_keys(source, "reference", d, REFERENCE_KEYS)
     profile = d.get("profile", Reference.profile)
     if profile not in PROFILES:
-        _fail(source, "reference.profile", profile, " or ".join(repr(p) for p in PROFILES))
+        fail(source, "reference.profile", profile, " or ".join(repr(p) for p in PROFILES))
     if "final_deg" not in d:
-        _fail(source, "reference.final_deg", None, "a finite number (required)")
+        fail(source, "reference.final_deg", None, "a finite number (required)")
     num = {k: _number(source, f"reference.{k}", d[k]) for k in REFERENCE_KEYS[1:] if k in d}
     for k in ("start_deg", "final_deg"):
         if abs(num.get(k, 0.0)) > MAX_ANGLE_DEG:
-            _fail(source, f"reference.{k}", num[k], f"|{k}| <= {MAX_ANGLE_DEG:g}")
+            fail(source, f"reference.{k}", num[k], f"|{k}| <= {MAX_ANGLE_DEG:g}")
     if "rate_deg_s" in num:
         _number(source, "reference.rate_deg_s", num["rate_deg_s"], positive=True)
     if num.get("start_time_s", 0.0) < 0:
-        _fail(source, "reference.start_time_s", num["start_time_s"], "a finite number >= 0")
+        fail(source, "reference.start_time_s", num["start_time_s"], "a finite number >= 0")
     default = Reference()
     return Reference(
         profile=profile,
@@ -348,22 +358,22 @@ def check_name(name: str, source: str) -> str:
 def parse_scenario(d: dict, name: str, source: str = "<scenario>") -> Scenario:
     """Validate a scenario given as a dict (parsed TOML); `source` names it in error messages."""
     check_name(name, source)
-    _check_keys(source, "", d, TOP_KEYS)
+    check_keys(source, "", d, TOP_KEYS)
     controllers = d.get("controllers")
     allowed = ", ".join(CONTROLLER_FMUS)
     if not isinstance(controllers, list) or not controllers:
-        _fail(source, "controllers", controllers, f"a non-empty list of {allowed}")
+        fail(source, "controllers", controllers, f"a non-empty list of {allowed}")
     for c in controllers:
         if not isinstance(c, str) or c not in CONTROLLER_FMUS:
-            _fail(source, "controllers", c, f"a non-empty list of {allowed}")
+            fail(source, "controllers", c, f"a non-empty list of {allowed}")
     if len(set(controllers)) < len(controllers):
-        _fail(source, "controllers", controllers, "each controller once")
+        fail(source, "controllers", controllers, "each controller once")
     stop = _number(source, "stop_time_s", d.get("stop_time_s", DEFAULTS.stop_time), positive=True)
     step = _number(source, "step_s", d.get("step_s", DEFAULTS.step), positive=True)
     if step > stop or abs(stop / step - round(stop / step)) > 1e-9 * stop / step:
-        _fail(source, "step_s", step, f"a divisor of stop_time_s = {stop} that is <= it")
+        fail(source, "step_s", step, f"a divisor of stop_time_s = {stop} that is <= it")
     if stop / step > MAX_STEPS:
-        _fail(
+        fail(
             source,
             "stop_time_s",
             stop,
@@ -372,14 +382,14 @@ def parse_scenario(d: dict, name: str, source: str = "<scenario>") -> Scenario:
         )
     reference = _reference(source, _table(source, "reference", d.get("reference")))
     plant = _table(source, "plant", d.get("plant", {}))
-    _check_keys(source, "plant", plant, PLANT_KEYS)
+    check_keys(source, "plant", plant, PLANT_KEYS)
     plant = {k: _number(source, f"plant.{k}", v) for k, v in plant.items()}
     for key, limit in (("theta0", math.radians(MAX_ANGLE_DEG)), ("omega0", MAX_RATE_RAD_S)):
         if abs(plant.get(key, 0.0)) > limit:
-            _fail(source, f"plant.{key}", plant[key], f"|{key}| <= {limit:g} (SI)")
+            fail(source, f"plant.{key}", plant[key], f"|{key}| <= {limit:g} (SI)")
     sensor = _sensor(source, _table(source, "sensor", d.get("sensor", {})))
     params = _table(source, "controller_parameters", d.get("controller_parameters", {}))
-    _check_keys(source, "controller_parameters", params, tuple(CONTROLLER_FMUS))
+    check_keys(source, "controller_parameters", params, tuple(CONTROLLER_FMUS))
     params = {
         c: {
             k: _number_or_bool(source, f"controller_parameters.{c}.{k}", v)
@@ -389,7 +399,7 @@ def parse_scenario(d: dict, name: str, source: str = "<scenario>") -> Scenario:
     }
     for c in params:
         if c not in controllers:
-            _fail(
+            fail(
                 source,
                 f"controller_parameters.{c}",
                 params[c],

@@ -50,6 +50,7 @@ runs every sample (with the same noise seed: common random numbers).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import itertools
 import json
@@ -66,6 +67,8 @@ from ..cosim.scenario import (
     REFERENCE_KEYS,
     SENSOR_KEYS,
     Scenario,
+    check_keys,
+    fail,
     parse_scenario,
     read_toml,
     resolve_scenario,
@@ -99,17 +102,8 @@ MAX_RUNS = 1_000_000
 MAX_SEED = 2**63 - 1
 
 
-def _fail(source: str, key: str, value: object, allowed: str) -> None:
-    raise CampaignError(f"{source}: {key} = {value!r} is invalid: allowed {allowed}")
-
-
-def _check_keys(source: str, section: str, table: dict, allowed: tuple[str, ...]) -> None:
-    for key in table:
-        if key not in allowed:
-            where = f"[{section}] " if section else ""
-            raise CampaignError(
-                f"{source}: unknown key {where}{key!r}: allowed keys are {', '.join(allowed)}"
-            )
+_fail = functools.partial(fail, error=CampaignError)
+_check_keys = functools.partial(check_keys, error=CampaignError)
 
 
 def _real(source: str, key: str, value: object) -> float:
