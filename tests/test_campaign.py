@@ -15,9 +15,11 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
+from maglev_lpv.design.plant import NOMINAL_PLANT
 
 import maglev_lpv
 from maglev_lpv.campaign import execute
+from maglev_lpv.campaign.report import paper_high_scale
 from maglev_lpv.campaign.results import JOURNAL, TABLE, read_journal
 from maglev_lpv.campaign.spec import load_campaign, resolve_campaign
 from maglev_lpv.cli import main
@@ -141,10 +143,11 @@ def test_a_sample_becomes_a_scenario_with_the_derived_parameters(tmp_path) -> No
     sample = campaign.sample_table()[1]
     scenario = campaign.scenario(sample)
     factor = sample.values["thruster_authority"]
-    assert scenario.plant_model().tau_max == pytest.approx(factor * 6.3e-6, rel=1e-12)
+    nominal = NOMINAL_PLANT.tau_max
+    assert scenario.plant_model().tau_max == pytest.approx(factor * nominal, rel=1e-12)
     for c in ("lpv", "hinf_pointing"):
         p = scenario.controller_fmu_parameters(c)
-        assert p["tau_max"] == 6.3e-6  # the controllers do not know the factor
+        assert p["tau_max"] == nominal  # the controllers do not know the factor
         assert p["sensor_seed"] == sample.sensor_seed  # the same noise for every controller
         assert p["sensor_delay"] == sample.values["sensor.delay_steps"]
 
@@ -155,7 +158,8 @@ def test_the_shipped_campaigns_fit_the_fmus(built) -> None:
     runs = paper.check(built.folder)
     assert paper.n_runs == 168 and len(runs) == 42
     scales = sorted({s.values["plant.disturbance_scale"] for s, _ in runs})
-    assert scales[0] == 0.0 and scales[-1] == 2.0 and min(abs(x - 1.6) for x in scales) < 1e-12
+    assert scales[0] == 0.0 and scales[-1] == 2.0
+    assert min(abs(x - paper_high_scale()) for x in scales) < 1e-12  # the paper's 1.6× is run
     assert {s.values["plant.disturbance_sign"] for s, _ in runs} == {1.0, -1.0}
     mc = resolve_campaign("monte_carlo")
     assert len(mc.check(built.folder)) == 200 and mc.noisy

@@ -4,6 +4,7 @@ varied parameter, the failures; report.md and PNG figures in the paper figures' 
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -13,16 +14,17 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pyarrow as pa  # noqa: E402
+from scipy.stats import norm  # noqa: E402
 
+from ..cosim.scenario import resolve_scenario  # noqa: E402
 from ..interface import CONTROLLER_FMUS  # noqa: E402
 from ..paper.figures import DPI, FIGURE_CONTROLLERS  # noqa: E402
-from ..paper.numbers import NAMES  # noqa: E402
+from ..paper.numbers import HIGH, NAMES, PRINTED, RAMPS  # noqa: E402
 from .results import BAND_KEY, FAILED  # noqa: E402
 from .spec import Campaign  # noqa: E402
 
-Z95 = 1.959964  # two-sided 95 % normal quantile
+Z95 = float(norm.ppf(0.975))  # two-sided 95 % normal quantile
 SCALE, SIGN = "plant.disturbance_scale", "plant.disturbance_sign"
-PAPER_HIGH = 1.6  # the paper's high-disturbance case
 MAX_LEVELS = 30  # a parameter with more distinct values (a random one) is binned ...
 BINS = 10  # ... into this many equal bins
 METRICS = {  # column → (label, unit)
@@ -34,6 +36,12 @@ METRICS = {  # column → (label, unit)
 }
 DIRECTION_NAMES = {1.0: "τ_d as printed (+1)", -1.0: "τ_d opposing the slew (−1)"}
 FAILURES_LISTED = 10
+
+
+@functools.cache
+def paper_high_scale() -> float:
+    """The disturbance scale of the paper's high case: that of its shipped ramp scenario."""
+    return resolve_scenario(RAMPS[(HIGH, PRINTED)]).disturbance_scale
 
 
 def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -131,7 +139,7 @@ def robustness_map(table: pa.Table, campaign: Campaign, out: Path) -> Path:
         axes[1, j].set_ylabel(f"settling into {campaign.success.band_deg:g}° [s] (median)")
         axes[1, j].set_xlabel("disturbance scale s")
         for ax in axes[:, j]:
-            ax.axvline(PAPER_HIGH, color="black", lw=0.8, ls=":")
+            ax.axvline(paper_high_scale(), color="black", lw=0.8, ls=":")
             _style(ax)
     fig.tight_layout()
     path = out / "fig_robustness_map.png"
@@ -218,12 +226,14 @@ def success_table(table: pa.Table) -> list[str]:
 
 def limit_table(table: pa.Table, campaign: Campaign) -> list[str]:
     """Markdown rows per direction and controller: the largest disturbance scale up to which
-    every run succeeded, the smallest at which one did not, success and settling time at 1.6×."""
+    every run succeeded, the smallest at which one did not, success and settling time at the
+    paper's high disturbance scale."""
+    high = paper_high_scale()
     half = _levels(_col(table, SCALE).astype(float))[2]
     binned = f" (bins of ±{half:.3g}: their centres)" if half else ""
     lines = [
         f"| direction | controller | every run succeeds up to s ={binned} | first unsuccessful "
-        f"at s = | success at s = {PAPER_HIGH:g} | settling at s = {PAPER_HIGH:g} [s] |",
+        f"at s = | success at s = {high:g} | settling at s = {high:g} [s] |",
         "|---|---|---:|---:|---:|---:|",
     ]
     for sign, rows in _directions(table, campaign).items():
@@ -232,7 +242,7 @@ def limit_table(table: pa.Table, campaign: Campaign) -> list[str]:
             first = levels[bad[0]] if bad.size else None
             good = levels[: bad[0]] if bad.size else levels
             up_to = f"{good[-1]:.3g}" if good.size else "— (fails at the smallest)"
-            at = np.flatnonzero(np.abs(levels - PAPER_HIGH) <= half + 1e-9)
+            at = np.flatnonzero(np.abs(levels - high) <= half + 1e-9)
             rate_hi = f"{100 * rate[at[0]]:.0f} %" if at.size else "not sampled"
             settle_hi = _fmt(median[at[0]]) if at.size else "—"
             lines.append(
@@ -312,7 +322,7 @@ def write_report(out: Path, campaign: Campaign, table: pa.Table, manifest: dict)
             "## Where each controller stops succeeding",
             "",
             "Success rate and median settling time (of the successful runs) over the "
-            f"disturbance scale; the dotted line is the paper's {PAPER_HIGH:g}× case.",
+            f"disturbance scale; the dotted line is the paper's {paper_high_scale():g}× case.",
             "",
             *limit_table(table, campaign),
             "",
