@@ -16,10 +16,6 @@
 #define P(name) (inst->d.real[VR_##name])
 #define I(name) (inst->d.integer[VR_##name])
 
-typedef struct {
-    double A[NX_MAX * NX_MAX], B[NX_MAX], C[NX_MAX], D, P[NX_MAX * NX_MAX];
-} Matrices;
-
 static int scheduled(const ControllerTable *tab) { return tab->nrho > 1; }
 
 static double clip(const ControllerTable *tab, double rho) {
@@ -27,8 +23,16 @@ static double clip(const ControllerTable *tab, double rho) {
     return py_min(py_max(rho, tab->rho[0]), tab->rho[tab->nrho - 1]);
 }
 
-/* (i, t): the clipped rho lies a fraction t of the way from entry i to i + 1. */
-static void weights(const ControllerTable *tab, double rho, int *i, double *t) {
+/* Where rho (clipped) lies in a table: a fraction t of the way from entry i to entry i + 1
+ * (i = 0, t = 0 for a one-entry LTI table). */
+typedef struct {
+    int i;
+    double t;
+} Where;
+
+static Where where(const ControllerTable *tab, double rho) {
+    Where w = {0, 0.0};
+    if (!scheduled(tab)) return w;
     double r = clip(tab, rho);
     int lo = 0, hi = tab->nrho; /* bisect_left */
     while (lo < hi) {
@@ -39,38 +43,27 @@ static void weights(const ControllerTable *tab, double rho, int *i, double *t) {
     int k = lo - 1;
     if (k < 0) k = 0;
     if (k > tab->nrho - 2) k = tab->nrho - 2;
-    *i = k;
-    *t = (r - tab->rho[k]) / (tab->rho[k + 1] - tab->rho[k]);
+    w.i = k;
+    w.t = (r - tab->rho[k]) / (tab->rho[k + 1] - tab->rho[k]);
+    return w;
 }
 
-/* (A, B, C, D) and the projector at rho: linear interpolation, rho clipped. */
-static void at(const ControllerTable *tab, double rho, Matrices *m) {
-    int n = tab->order, nn = n * n;
+/* out = one of the table's matrices (`entries`, `size` doubles per rho entry) at w: linear
+ * interpolation. Each matrix is blended only where a step uses it: A and B on a ZOH cache miss,
+ * the projector when the anti-windup acts. */
+static void blend(const ControllerTable *tab, const double *entries, int size, Where w,
+                  double *out) {
     if (!scheduled(tab)) {
-        memcpy(m->A, tab->A, nn * sizeof(double));
-        memcpy(m->B, tab->B, n * sizeof(double));
-        memcpy(m->C, tab->C, n * sizeof(double));
-        m->D = tab->D[0];
-        memcpy(m->P, tab->P, nn * sizeof(double));
+        memcpy(out, entries, size * sizeof(double));
         return;
     }
-    int i;
-    double t;
-    weights(tab, rho, &i, &t);
-    for (int k = 0; k < nn; k++) {
-        m->A[k] = (1 - t) * tab->A[i * nn + k] + t * tab->A[(i + 1) * nn + k];
-        m->P[k] = (1 - t) * tab->P[i * nn + k] + t * tab->P[(i + 1) * nn + k];
-    }
-    for (int k = 0; k < n; k++) {
-        m->B[k] = (1 - t) * tab->B[i * n + k] + t * tab->B[(i + 1) * n + k];
-        m->C[k] = (1 - t) * tab->C[i * n + k] + t * tab->C[(i + 1) * n + k];
-    }
-    m->D = (1 - t) * tab->D[i] + t * tab->D[i + 1];
+    const double *a = entries + w.i * size, *b = a + size;
+    for (int k = 0; k < size; k++) out[k] = (1 - w.t) * a[k] + w.t * b[k];
 }
 
-/* (Ad, Bd) for (h, rho), from the cache or computed; NULL (the reason in `why`) if they cannot
- * be computed. */
-static const ZohEntry *discrete(Instance *inst, int k, const Matrices *m, double rho, double h,
+/* (Ad, Bd) for (h, rho) at w, from the cache or computed; NULL (the reason in `why`) if they
+ * cannot be computed. */
+static const ZohEntry *discrete(Instance *inst, int k, Where w, double rho, double h,
                                 char *why) {
     const ControllerTable *tab = &TABLES[k];
     double key = scheduled(tab) ? clip(tab, rho) : 0.0;
@@ -80,7 +73,11 @@ static const ZohEntry *discrete(Instance *inst, int k, const Matrices *m, double
     ZohEntry *slot = &entries[inst->cache.next[k]];
     inst->cache.next[k] = (inst->cache.next[k] + 1) % ZOH_CACHE;
     slot->valid = 0;
-    int status = zoh(tab->order, m->A, m->B, h, slot->ad, slot->bd, inst->cache.work);
+    int n = tab->order;
+    double a[NX_MAX * NX_MAX], b[NX_MAX];
+    blend(tab, tab->A, n * n, w, a);
+    blend(tab, tab->B, n, w, b);
+    int status = zoh(n, a, b, h, slot->ad, slot->bd, inst->cache.work);
     if (status != 0) {
         append(why, status == -1 ? "expm: matrix has non-finite entries"
                                  : "expm: ||A h||_1 >= 2^1022: the scaling 2^s overflows");
@@ -146,10 +143,12 @@ void model_initialize(Instance *inst) {
 #else
     s->mode = 0;
 #endif
-    Matrices m;
     const ControllerTable *tab = &TABLES[s->mode];
-    at(tab, rho, &m);
-    s->tau = dot(tab->order, m.C, s->x[s->mode]) + m.D * e;
+    Where w = where(tab, rho);
+    double c[NX_MAX], dd;
+    blend(tab, tab->C, tab->order, w, c);
+    blend(tab, tab->D, 1, w, &dd);
+    s->tau = dot(tab->order, c, s->x[s->mode]) + dd * e;
     s->rho = clip(tab, rho);
     s->samples = 0;
 #if HAS_SENSOR
@@ -203,35 +202,37 @@ int model_step(Instance *inst, double t, double h, char *why) {
     double e, rho;
     error(inst, 1, &e, &rho);
     int mode = s->mode;
-    Matrices m;
-    double x0[NX_MAX], x[NX_MAX] = {0};
+    double x0[NX_MAX], x[NX_MAX] = {0}, c[NX_MAX], dd;
 #if CONTROLLER_SWITCHING
     if (mode == 0 && rho < P(rho_switch)) mode = 1;
     else if (mode == 1 && rho > P(rho_switch) + P(rho_hysteresis)) mode = 0;
 #endif
     const ControllerTable *tab = &TABLES[mode];
     int n = tab->order;
-    at(tab, rho, &m);
+    Where w = where(tab, rho);
+    blend(tab, tab->C, n, w, c);
+    blend(tab, tab->D, 1, w, &dd);
     memcpy(x0, s->x[mode], sizeof x0);
 #if CONTROLLER_SWITCHING
     if (mode != s->mode) { /* the incoming state: bumpless, or zero */
-        double cc = dot(n, m.C, m.C);
+        double cc = dot(n, c, c);
         memset(x0, 0, sizeof x0);
         if (I(bumpless) && cc > 0)
-            for (int k = 0; k < n; k++) x0[k] = m.C[k] * (s->tau - m.D * e) / cc;
+            for (int k = 0; k < n; k++) x0[k] = c[k] * (s->tau - dd * e) / cc;
     }
 #endif
-    const ZohEntry *z = discrete(inst, mode, &m, rho, h, why);
+    const ZohEntry *z = discrete(inst, mode, w, rho, h, why);
     if (!z) return -1;
     for (int i = 0; i < n; i++) x[i] = dot(n, &z->ad[i * n], x0) + z->bd[i] * e;
-    double tau = dot(n, m.C, x) + m.D * e;
+    double tau = dot(n, c, x) + dd * e;
     if (I(anti_windup) && fabs(tau) > P(tau_max)) {
-        double dx[NX_MAX], slow[NX_MAX];
+        double projector[NX_MAX * NX_MAX], dx[NX_MAX], slow[NX_MAX];
+        blend(tab, tab->P, n * n, w, projector);
         for (int i = 0; i < n; i++) dx[i] = x[i] - x0[i];
-        for (int i = 0; i < n; i++) slow[i] = dot(n, &m.P[i * n], dx);
-        if (dot(n, m.C, slow) * tau > 0.0) {
+        for (int i = 0; i < n; i++) slow[i] = dot(n, &projector[i * n], dx);
+        if (dot(n, c, slow) * tau > 0.0) {
             for (int i = 0; i < n; i++) x[i] = x[i] - slow[i];
-            tau = dot(n, m.C, x) + m.D * e;
+            tau = dot(n, c, x) + dd * e;
         }
     }
     int finite = isfinite(tau);
