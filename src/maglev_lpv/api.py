@@ -212,11 +212,12 @@ def simulate(
         )
     if kind is not None and kind not in FMU_KINDS:
         raise FmuError(f"kind {kind!r} is invalid: allowed {', '.join(FMU_KINDS)}")
-    with CoSimulation(_fmu_folder(fmus)) as sim:
+    folder = _fmu_folder(fmus)
+    with CoSimulation(folder) as sim:
         for c in chosen if kind else ():
-            if sim.kind(c) != kind:
+            if (found := sim.kind(c)) != kind:
                 raise FmuError(
-                    f"{_fmu_folder(fmus)}: the FMUs of {c} are {sim.kind(c)}, not {kind} "
+                    f"{folder}: the FMUs of {c} are {found}, not {kind} "
                     f"(build them with `maglev-lpv build-fmus --kind {kind}`)"
                 )
         return run_scenario(sc, sim, chosen)
