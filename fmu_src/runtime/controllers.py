@@ -136,8 +136,12 @@ class ControllerSlave(SlaveBase):
     def _active(self) -> int:
         return 0
 
+    def _start_mode(self, rho: float) -> None:
+        """Choose the initial active controller from the initial ρ [rad] (one: nothing to do)."""
+
     def _initialize(self) -> None:
         e, rho = self._error(self._initial_measurement())
+        self._start_mode(rho)
         self._x = [np.zeros(t.order) for t in self._tables]
         table = self._tables[self._active()]
         _, _, c, d = table.at(rho)
@@ -306,10 +310,8 @@ class SwitchingControllerSlave(ControllerSlave):
     def _active(self) -> int:
         return self._mode
 
-    def _initialize(self) -> None:
-        _, rho = self._error(self._initial_measurement())
+    def _start_mode(self, rho: float) -> None:
         self._mode = self.POINTING if rho < self.rho_switch else self.SLEWING
-        super()._initialize()
 
     def _output(self, name: str) -> float | int:
         return self._mode if name == "mode" else super()._output(name)
