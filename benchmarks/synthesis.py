@@ -6,8 +6,9 @@ duration of one measurement (nothing in design/ is changed):
   cvxpy canonicalization  cvxpy.Problem.get_problem_data
   Clarabel                CLARABEL.solve_via_data (Clarabel's own solve time also recorded)
   cvxpy unpack            cvxpy.Problem.unpack_results
-  verification            design.lmi.check_lmis, design.certificate._check_brl
-  problem build + other   the rest of each stage (cvxpy expression trees, plants, loops)
+  probing                 design.sdp.AffineSdp.nsd (each LMI's coefficients, by probing)
+  verification            design.lmi.check_lmis, design.certificate.brl_gain
+  problem build + other   the rest of each stage (plants, loops, Riccati factors, H∞ norms)
 Stages: "plants" (generalized plants and scaling), "frozen" (frozen LTI optima, the lower bound),
 "synthesis" (γ minimization and back-off SDPs), "table" (controller reconstruction by formula at
 361 ρ), "certificate" (rate-bounded BRL of the closed loop with the table).
@@ -25,7 +26,7 @@ import numpy as np
 from benchmarks.timing import Stat, paired, timed
 
 TARGET_DESIGN_S = 5.0  # the paper's 20-point design, certificate included
-LAYERS = ("canonicalization", "clarabel", "unpack", "verification")
+LAYERS = ("probing", "canonicalization", "clarabel", "unpack", "verification")
 
 
 class Instrument:
@@ -70,20 +71,18 @@ class Instrument:
     def __enter__(self) -> Instrument:
         import cvxpy
         from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import CLARABEL
-        from maglev_lpv.design import certificate, hinf, lmi, lpv
+        from maglev_lpv.design import certificate, hinf, lmi, lpv, sdp
 
         self._wrap(cvxpy.Problem, "get_problem_data", "canonicalization")
         self._wrap(cvxpy.Problem, "unpack_results", "unpack")
         self._wrap(CLARABEL, "solve_via_data", "clarabel")
+        self._wrap(sdp.AffineSdp, "nsd", "probing")
         self._wrap(lmi, "check_lmis", "verification")
-        self._wrap(certificate, "_check_brl", "verification")
-        self._wrap(
-            lpv,
-            "solve_lmis",
-            stage=lambda plants, *a, **k: "frozen" if len(plants) == 1 else "synthesis",
-        )
+        self._wrap(certificate, "brl_gain", "verification")
+        self._wrap(lpv, "frozen_optima", stage=lambda *a, **k: "frozen")
+        self._wrap(lpv, "lpv_lmis", stage=lambda *a, **k: "synthesis")
         self._wrap(lpv, "certify", stage=lambda *a, **k: "certificate")
-        self._wrap(hinf, "solve_lmis", stage=lambda *a, **k: "lti")
+        self._wrap(hinf, "synthesize_lti", stage=lambda *a, **k: "lti")
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -1,34 +1,41 @@
 """Closed-loop induced-L2 certificate, independent of the synthesis LMIs (cf. LPVTools lpvnorm).
 
-Rate-bounded bounded real lemma on the closed loop T(ρ) = F_l(G(ρ), K(ρ)) over a grid:
-  P(ρ) = Σ f_k(ρ) P_k ≻ 0,
+Rate-bounded bounded real lemma on the closed loop T(ρ) = F_l(G(ρ), K(ρ)) over a grid, with a
+storage function P(ρ) that is linear between nodes (continuous and Lipschitz, so the dissipation
+inequality along any ρ(t) with |ρ̇| ≤ ν holds almost everywhere):
+  P(ρ) ≻ 0,
   [P A + A'P + ∂P(ρ, ±ν)   P B    C' ]
-  [B'P                     −γI    D' ]  < 0   at every grid point and rate vertex,
-  [C                        D    −γI ]
-minimize γ. Any feasible γ bounds the induced L2 gain of the LPV closed loop for |ρ̇| ≤ ν
-(on the grid, as all grid-based methods).
+  [B'P                     −γI    D' ]  < 0   at every grid point (with the slope of each
+  [C                        D    −γI ]        interval it belongs to) and rate vertex.
+The SDP only proposes P; `brl_gain` then proves the bound for that P in floating point.
+Any such γ bounds the induced L2 gain of the LPV closed loop for |ρ̇| ≤ ν (on the grid, as all
+grid-based methods).
 """
 
 from __future__ import annotations
 
 import logging
 import time
-import warnings
 from dataclasses import dataclass
 
-import cvxpy as cp
 import numpy as np
+import scipy.linalg
 
 from ..errors import SynthesisError
 from .genplant import osborne
 from .hinf import hinf_norm
-from .lmi import Basis, VerifiedClarabel
+from .sdp import AffineSdp, InfeasibleSdp, Solution, block, scal, tr
 
 log = logging.getLogger(__name__)
 
-# When the minimum does not verify, feasibility problems (strictness maximized) are solved at γ
-# these fractions above it; the first one that verifies is the certified γ.
+# When the minimum's storage does not prove a bound, feasibility problems (strictness maximized)
+# are solved at γ these fractions above max(minimum, largest frozen norm); the first storage
+# that proves a bound gives the certificate.
 BRL_SLACKS = (0.01, 0.03, 0.1, 0.3, 1.0)
+# γ above the Schur-complement value at which the BRL matrices are checked: the first step at
+# which every matrix passes `certainly_negative` gives the certificate
+GAMMA_STEPS = (1e-9, 1e-7, 1e-5, 1e-4, 1e-3, 1e-2, 0.03, 0.1, 0.3, 1.0)
+EPS = np.finfo(float).eps
 
 SS = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -37,153 +44,327 @@ SS = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 class Certificate:
     """Result of the rate-bounded BRL analysis."""
 
-    gamma: float  # certified bound on the induced L2 gain
+    gamma: float  # proved bound on the induced L2 gain
     nu: float  # rate bound [rad/s]
     grid_points: int
-    max_eig_lmi: float  # largest relative LMI eigenvalue at the solution (≤ tol)
+    max_eig_lmi: float  # largest BRL eigenvalue at γ relative to its matrix's norm (< 0)
     min_eig_P: float
-    status: str
+    status: str  # Clarabel's status word of the solve whose storage proved γ
     solve_time_s: float
     max_frozen_hinf: float  # largest frozen H∞ norm of the loops (γ can be no smaller)
+    solver_gamma: float = float("nan")  # the γ that SDP solve was asked for or returned
+
+
+@dataclass(frozen=True)
+class PiecewiseLinear:
+    """Storage P(ρ) linear between nodes ρ_0 < … < ρ_N [rad] (one node: constant)."""
+
+    nodes: np.ndarray
+
+    def cases(self, rho: np.ndarray) -> list[tuple[int, int, float]]:
+        """(index into rho, interval k, position s ∈ [0, 1] in it) for every grid point and
+        every interval it belongs to (two at an interior node: both slopes are checked)."""
+        x, out = self.nodes, []
+        if x.size == 1:
+            return [(i, 0, 0.0) for i in range(len(rho))]
+        for i, r in enumerate(rho):
+            if not x[0] - 1e-12 <= r <= x[-1] + 1e-12:
+                raise ValueError(f"ρ = {r} rad is outside the storage nodes [{x[0]}, {x[-1]}]")
+            for k in range(x.size - 1):
+                s = (r - x[k]) / (x[k + 1] - x[k])
+                if -1e-12 <= s <= 1 + 1e-12:
+                    out.append((i, k, float(min(max(s, 0.0), 1.0))))
+        return out
+
+    def at(self, Pn: list[np.ndarray], k: int, s: float, v: float = 0.0) -> tuple:
+        """(P, ∂P at rate v [rad/s]) in interval k at position s, from the node values Pn."""
+        if self.nodes.size == 1:
+            return Pn[0], 0.0
+        h = self.nodes[k + 1] - self.nodes[k]
+        return (1.0 - s) * Pn[k] + s * Pn[k + 1], v * (Pn[k + 1] - Pn[k]) / h
 
 
 def certify(
     loops: list[SS],
     rho: np.ndarray,
-    basis: Basis,
     nu: float,
+    nodes: np.ndarray | None = None,
     bound: float = 1e6,
     margin: float = 1e-9,
-    tol: float = 1e-6,
 ) -> Certificate:
-    """Upper bound on the induced L2 gain of the closed loops `loops` (one per grid ρ [rad]).
+    """Proved upper bound on the induced L2 gain of the closed loops `loops` (one per grid ρ
+    [rad]) for |ρ̇| ≤ ν [rad/s], with a storage function linear between `nodes` (default the
+    grid itself; every node must be a grid point).
 
-    The closed loops are balanced with one diagonal state scaling for all grid points first
-    (the bound does not depend on it). A solution is accepted only if
-    - every P(ρ) is positive definite,
-    - no BRL matrix has an eigenvalue above tol·(its largest |eigenvalue|): the LMIs hold to a
-      relative residual of 1e-6, the accuracy Clarabel reaches on them, not strictly (with the
-      closed loop's weight poles from −5e-5 to −1000 1/s the strictness left for the slowest
-      mode, about 1e-10 relative, is below what a double-precision SDP resolves);
-    - γ is not below the largest frozen H∞ norm of the loops (a constant ρ is an admissible
-      trajectory, so no true bound is smaller; the residual test alone once accepted γ = 0.72
-      for loops with a frozen norm of 1.14).
-    When the minimum does not pass, feasibility problems (strictness maximized) at γ
-    BRL_SLACKS above max(minimum, largest frozen norm) are tried; the first that passes is the
-    certificate. Raises SynthesisError if the SDP fails or nothing passes.
+    Steps: one diagonal state scaling for all loops (Osborne); then the SDP is posed in the
+    coordinates where each node's frozen BRL Riccati solution is I (`riccati_factor`): the slow
+    weight poles, −5e-5 1/s against −1000 1/s, otherwise leave P with a condition number of
+    1e10 and Clarabel's answers are not accurate enough to prove anything. Minimize γ; the
+    storage it returns is checked by `brl_gain`, which does not trust the solver's γ or
+    residuals. If that proves nothing, the strictness is maximized at γ BRL_SLACKS above
+    max(minimum, largest frozen norm) until a storage proves a bound. Raises SynthesisError if
+    the SDP fails or nothing is proved.
     """
     say = log.debug
     t0 = time.perf_counter()
-    frozen = max(hinf_norm(cl) for cl in loops)
+    rho = np.asarray(rho, dtype=float)
+    norms = np.array([hinf_norm(cl) for cl in loops])
+    frozen = float(norms.max())
     if not np.isfinite(frozen):
-        bad = [float(r) for r, cl in zip(rho, loops, strict=True) if not np.isfinite(hinf_norm(cl))]
+        bad = rho[~np.isfinite(norms)]
         raise SynthesisError(
             f"no certificate: the frozen closed loop is unstable at ρ = "
             f"{', '.join(f'{np.degrees(r):.3g}°' for r in bad)}"
         )
-    t = osborne([cl[:3] for cl in loops])
-    loops = [
-        (A * t[None, :] / t[:, None], B / t[:, None], C * t[None, :], D) for A, B, C, D in loops
-    ]
+    storage = PiecewiseLinear(np.asarray(rho if nodes is None else nodes, dtype=float))
+    at_node = [int(np.argmin(np.abs(rho - x))) for x in storage.nodes]
+    if not np.allclose(rho[at_node], storage.nodes, rtol=0, atol=1e-12):
+        raise ValueError("certify: every storage node must be one of the grid points rho")
+    cases = storage.cases(rho)
     vertices = (-nu, nu) if nu > 0 else (0.0,)
+    loops = _scaled(loops, osborne([cl[:3] for cl in loops]))
     say(f"  certificate SDP: {len(rho)} grid points × {len(vertices)} rate vertices")
-    g, Pv = _solve_brl(loops, rho, basis, vertices, None, bound, margin)
-    worst, min_p = _check_brl(loops, rho, basis, vertices, Pv, g)
-
-    def verified() -> bool:
-        return worst <= tol and min_p > 0 and g >= (1.0 - 1e-9) * frozen
-
-    g_start = max(g, frozen)
+    # the solver works on P_k = T_k' P̃_k T_k, with T_k from each node's Riccati solution
+    factors = [riccati_factor(loops[i], 1.2 * norms[i]) for i in at_node]
+    brl = BrlSdp(loops, cases, storage, vertices, factors, bound, margin)
+    res = brl.minimize_gamma()
+    g_solver = res[brl.gamma]
+    gain, worst, min_p = brl_gain(loops, cases, storage, vertices, brl.storage(res), factors)
+    say(f"  certificate: SDP γ {g_solver:.5g} ({res.raw_status}), proved by its P {gain:.5g}")
+    g_start = max(g_solver, frozen)
     for slack in BRL_SLACKS:
-        if verified():
+        if np.isfinite(gain):
             break
-        g, Pv = _solve_brl(loops, rho, basis, vertices, (1.0 + slack) * g_start, bound, margin)
-        worst, min_p = _check_brl(loops, rho, basis, vertices, Pv, g)
-        say(f"  certificate: γ {g:.5g}: largest relative eigenvalue {worst:.3g}")
-    if not verified():
+        g_solver = (1.0 + slack) * g_start
+        res = brl.maximize_strictness(g_solver)
+        gain, worst, min_p = brl_gain(loops, cases, storage, vertices, brl.storage(res), factors)
+        say(f"  certificate: at γ {g_solver:.5g} ({res.raw_status}), proved by its P {gain:.5g}")
+    if not np.isfinite(gain):
         raise SynthesisError(
-            f"certificate does not verify (Clarabel {VerifiedClarabel.raw_status}): largest "
-            f"relative LMI eigenvalue {worst:.3g} (must be ≤ {tol:g}), smallest eigenvalue of P "
-            f"{min_p:.3g} (must be > 0), γ {g:.5g} (must be ≥ the largest frozen H∞ norm "
-            f"{frozen:.5g})"
+            f"certificate does not verify (Clarabel {res.raw_status}): no storage function found "
+            f"proves a bound up to γ = {g_solver:.4g}: smallest eigenvalue of P {min_p:.3g} "
+            f"(must be > 0), largest relative BRL eigenvalue {worst:.3g} (must be < 0 beyond "
+            "rounding)"
+        )
+    if gain < (1.0 - 1e-9) * frozen:
+        raise SynthesisError(
+            f"certificate inconsistent: bound {gain:.6g} below the largest frozen H∞ norm "
+            f"{frozen:.6g} of its own loops"
         )
     dt = time.perf_counter() - t0
-    say(f"  certificate: induced L2 gain ≤ {g:.5g} ({VerifiedClarabel.raw_status}, {dt:.2f} s)")
-    return Certificate(
-        g, nu, len(rho), float(worst), float(min_p), VerifiedClarabel.raw_status, dt, float(frozen)
-    )
+    say(f"  certificate: induced L2 gain ≤ {gain:.5g} ({res.raw_status}, {dt:.2f} s)")
+    return Certificate(gain, nu, len(rho), worst, min_p, res.raw_status, dt, frozen, g_solver)
 
 
-def _brl_matrix(cl: SS, P: cp.Expression, dP: cp.Expression, g: cp.Expression) -> cp.Expression:
-    """The bounded-real-lemma matrix of closed loop cl (must be < 0)."""
+def _scaled(loops: list[SS], t: np.ndarray) -> list[SS]:
+    """The loops in the state coordinates x = diag(t) x̃."""
+    return [
+        (A * t[None, :] / t[:, None], B / t[:, None], C * t[None, :], D) for A, B, C, D in loops
+    ]
+
+
+def congruence(factors: list[np.ndarray], k: int, s: float) -> np.ndarray:
+    """T̄⁻¹ for interval k at position s, T̄ blended between the node factors like P: the
+    BRL matrix's state block is checked (and solved) as T̄⁻ᵀ (P A + A'P + ∂P) T̄⁻¹, where P ≈ I."""
+    T = factors[k : k + 2] if len(factors) > 1 else factors
+    return np.linalg.inv((1.0 - s) * T[0] + s * T[-1])
+
+
+def riccati_factor(cl: SS, gamma: float) -> np.ndarray:
+    """T with T'T = X, the stabilizing solution of the bounded-real Riccati equation of the
+    loop at γ (A'X + XA + C'C/γ + (XB + C'D/γ)(γI − D'D/γ)⁻¹(B'X + D'C/γ) = 0); the identity
+    if there is none (γ not above the loop's H∞ norm, or X not positive definite)."""
+    A, B, C, D = cl
+    try:
+        X = scipy.linalg.solve_continuous_are(
+            A,
+            B,
+            C.T @ C / gamma,
+            -(gamma * np.eye(B.shape[1]) - D.T @ D / gamma),
+            s=C.T @ D / gamma,
+        )
+        return np.linalg.cholesky(0.5 * (X + X.T)).T
+    except (np.linalg.LinAlgError, ValueError):
+        return np.eye(A.shape[0])
+
+
+def _block_congruence(Sx: np.ndarray, cl: SS) -> np.ndarray:
+    """diag(Sx, I, I) for the BRL matrix of loop cl."""
+    n = cl[0].shape[0]
+    S = np.eye(n + cl[1].shape[1] + cl[2].shape[0])
+    S[:n, :n] = Sx
+    return S
+
+
+def brl_matrix(cl: SS, P: np.ndarray, dP: np.ndarray | float, g: float) -> np.ndarray:
+    """The bounded-real-lemma matrix of closed loop cl (must be < 0); affine in (P, dP, γ)."""
     A, B, C, D = cl
     nw, nz = B.shape[1], C.shape[0]
-    M = cp.bmat(
+    M = block(
         [
             [P @ A + A.T @ P + dP, P @ B, C.T],
-            [B.T @ P, -g * np.eye(nw), D.T],
-            [C, D, -g * np.eye(nz)],
+            [B.T @ P, -scal(g) * np.eye(nw), D.T],
+            [C, D, -scal(g) * np.eye(nz)],
         ]
     )
-    return 0.5 * (M + M.T)
+    return 0.5 * (M + tr(M))
 
 
-def _solve_brl(
+def brl_rounding(cl: SS, P: np.ndarray, dP: np.ndarray | float) -> np.ndarray:
+    """Componentwise bound on the rounding error of brl_matrix(cl, P, dP, γ) (standard bounds for
+    products and sums: |fl(P A) − P A| ≤ n ε |P| |A|; C, D and γ I enter exactly)."""
+    A, B, C, D = cl
+    n, m = A.shape[0], A.shape[0] + B.shape[1] + C.shape[0]
+    aP, aA, aB = np.abs(P), np.abs(A), np.abs(B)
+    E = np.zeros((m, m))
+    E[:n, :n] = (n + 3) * EPS * (aP @ aA + aA.T @ aP + np.abs(dP))
+    E[:n, n : n + B.shape[1]] = (n + 1) * EPS * (aP @ aB)
+    return E + E.T
+
+
+def certainly_negative(M: np.ndarray, E: np.ndarray) -> tuple[bool, float]:
+    """Whether the symmetric M is negative definite although each entry may be off by E (≥ 0).
+
+    M is equilibrated by a diagonal congruence of powers of two (exact in floating point, and a
+    congruence keeps the inertia), so a slow mode's small margin is not measured against a fast
+    mode's large entries. Then λ_max + ‖E‖_F + (eigvalsh's backward error) < 0 proves it.
+    Returns (proved, λ_max/‖M‖ of the equilibrated M).
+    """
+    d = np.abs(np.diag(M))
+    s = np.exp2(-np.round(0.5 * np.log2(np.where(d > 0, d, 1.0))))
+    Ms, Es = M * s[:, None] * s[None, :], E * s[:, None] * s[None, :]
+    ev = np.linalg.eigvalsh(Ms)
+    norm = max(np.abs(ev).max(), np.finfo(float).tiny)
+    slack = np.linalg.norm(Es) + 10 * M.shape[0] * EPS * norm
+    return bool(ev[-1] + slack < 0), float(ev[-1] / norm)
+
+
+def brl_gain(
     loops: list[SS],
-    rho: np.ndarray,
-    basis: Basis,
+    cases: list[tuple[int, int, float]],
+    storage: PiecewiseLinear,
     vertices: tuple[float, ...],
-    gamma_fixed: float | None,
-    bound: float,
-    margin: float,
-) -> tuple[float, list[np.ndarray]]:
-    """Minimize γ (gamma_fixed None) or, at gamma_fixed, maximize the strictness t ≤ 1."""
-    n, nb = loops[0][0].shape[0], len(basis.powers)
-    Pk = [cp.Variable((n, n), symmetric=True) for _ in range(nb)]
-    gamma = cp.Variable() if gamma_fixed is None else cp.Constant(gamma_fixed)
-    t = cp.Variable() if gamma_fixed is not None else cp.Constant(margin)
-    cons = [t <= 1.0] if gamma_fixed is not None else []
-    for cl, r in zip(loops, rho, strict=True):
-        f, df = basis.f(r), basis.df(r)
-        P = sum(f[k] * Pk[k] for k in range(nb))
-        # P ⪰ 1e-6 I (not just ⪰ 0) so that Clarabel's last iterate stays positive definite
-        cons += [0.5 * (P + P.T) >> 1e-6 * np.eye(n), 0.5 * (P + P.T) << bound * np.eye(n)]
+    Pn: list[np.ndarray],
+    factors: list[np.ndarray],
+) -> tuple[float, float, float]:
+    """The induced-L2 bound that the storage with node values Pn proves on the grid.
+
+    Each case is checked in the coordinates x̃ = T̄ x of `congruence` (where P ≈ I; the BRL
+    matrix transforms by a congruence, which keeps its inertia). With Q = P A + A'P + ∂P ≺ 0
+    and Z = [B'P; C], the BRL matrix is negative definite iff γ I ≻ [0 D'; D 0] − Z Q⁻¹ Z'
+    (Schur complement), so the smallest γ is that matrix's largest eigenvalue. The bound is the
+    largest of these, raised by GAMMA_STEPS until `certainly_negative` proves every BRL matrix
+    negative definite in spite of the rounding in forming it (P ≻ 0 is proved the same way).
+    What is proved is the loop as represented in those coordinates (the similarity transform is
+    computed in double precision). Returns (γ, the largest eigenvalue relative to its matrix's
+    norm — of a Q if one fails, else of the BRL matrices at γ —, the smallest eigenvalue of P at
+    the nodes); γ is inf when P proves nothing.
+    """
+    min_p = float(min(np.linalg.eigvalsh(P)[0] for P in Pn))
+    terms = []
+    for i, k, s in cases:
+        Ti = congruence(factors, k, s)
         for v in vertices:
-            dP = sum(df[k] * v * Pk[k] for k in range(nb))
-            L = _brl_matrix(cl, P, dP, gamma)
-            cons.append(L << -t * np.eye(L.shape[0]))
-    objective = cp.Minimize(gamma) if gamma_fixed is None else cp.Maximize(t)
-    prob = cp.Problem(objective, cons)
-    try:
-        with warnings.catch_warnings():  # inaccurate iterates are verified below
-            warnings.simplefilter("ignore", UserWarning)
-            prob.solve(solver=VerifiedClarabel())
-    except cp.error.SolverError as exc:
-        raise SynthesisError(f"certificate SDP failed: {exc}") from exc
-    if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-        raise SynthesisError(
-            f"certificate SDP status {prob.status!r}: no storage function in the basis proves a "
-            "bound; the closed loop may be unstable for some admissible ρ(t)"
-        )
-    return float(gamma.value), [0.5 * (p.value + p.value.T) for p in Pk]
+            terms.append(_transformed(loops[i], *storage.at(Pn, k, s, v), Ti))
+    if not all(certainly_negative(-P, 2 * EPS * np.abs(P))[0] for _, P, _ in terms):
+        return np.inf, np.nan, min_p
+    gamma, worst = 0.0, -np.inf
+    for cl, P, dP in terms:
+        A, B, C, D = cl
+        n = A.shape[0]
+        Q = P @ A + A.T @ P + dP
+        Q = 0.5 * (Q + Q.T)
+        ok, rel = certainly_negative(Q, brl_rounding(cl, P, dP)[:n, :n])
+        worst = max(worst, rel)
+        if not ok:
+            return np.inf, worst, min_p
+        Z = np.vstack([B.T @ P, C])
+        nw, nz = B.shape[1], C.shape[0]
+        H = np.block([[np.zeros((nw, nw)), D.T], [D, np.zeros((nz, nz))]])
+        H = H - Z @ np.linalg.solve(Q, Z.T)
+        gamma = max(gamma, float(np.linalg.eigvalsh(0.5 * (H + H.T))[-1]))
+    # the Schur complement's γ is exact in exact arithmetic; it is raised until every BRL
+    # matrix is proved negative definite in spite of rounding
+    for step in GAMMA_STEPS:
+        g = gamma * (1.0 + step)
+        checks = [
+            certainly_negative(brl_matrix(cl, P, dP, g), brl_rounding(cl, P, dP))
+            for cl, P, dP in terms
+        ]
+        worst = max(rel for _, rel in checks)
+        if all(ok for ok, _ in checks):
+            return g, worst, min_p
+    return np.inf, worst, min_p
 
 
-def _check_brl(
-    loops: list[SS],
-    rho: np.ndarray,
-    basis: Basis,
-    vertices: tuple[float, ...],
-    Pv: list[np.ndarray],
-    g: float,
-) -> tuple[float, float]:
-    """Largest relative BRL eigenvalue and smallest eigenvalue of P over the grid."""
-    worst, min_p = -np.inf, np.inf
-    for cl, r in zip(loops, rho, strict=True):
-        f, df = basis.f(r), basis.df(r)
-        P = sum(fk * p for fk, p in zip(f, Pv, strict=True))
-        min_p = min(min_p, np.linalg.eigvalsh(P)[0])
-        for v in vertices:
-            dP = sum(d * v * p for d, p in zip(df, Pv, strict=True))
-            ev = np.linalg.eigvalsh(_brl_matrix(cl, P, dP, g).value)
-            worst = max(worst, ev[-1] / max(1.0, np.abs(ev).max()))
-    return float(worst), float(min_p)
+def _transformed(
+    cl: SS, P: np.ndarray, dP: np.ndarray | float, Ti: np.ndarray
+) -> tuple[SS, np.ndarray, np.ndarray | float]:
+    """Loop, P and ∂P in the coordinates x̃ = T̄ x (Ti = T̄⁻¹)."""
+    A, B, C, D = cl
+    T = np.linalg.inv(Ti)
+    Pt = Ti.T @ P @ Ti
+    dPt = Ti.T @ dP @ Ti if np.ndim(dP) else dP
+    return (T @ A @ Ti, T @ B, C @ Ti, D), 0.5 * (Pt + Pt.T), dPt
+
+
+class BrlSdp:
+    """The rate-bounded BRL SDP of the closed loops, built once: minimize γ, or at a fixed γ
+    maximize the strictness t ≤ 1 of every BRL matrix (≼ −t I). Variables: P at each node."""
+
+    def __init__(
+        self,
+        loops: list[SS],
+        cases: list[tuple[int, int, float]],
+        storage: PiecewiseLinear,
+        vertices: tuple[float, ...],
+        factors: list[np.ndarray],
+        bound: float,
+        margin: float,
+    ) -> None:
+        n = loops[0][0].shape[0]
+        self.margin, self.factors = margin, factors
+        sdp = self.sdp = AffineSdp()
+        self.gamma, self.t = sdp.scalar(), sdp.scalar()
+        self.Pn = [sdp.sym(n) for _ in storage.nodes]
+        I_n = np.eye(n)
+        for P in self.Pn:
+            # P̃ ⪰ 1e-6 I (not just ⪰ 0) so that Clarabel's last iterate stays positive definite
+            sdp.nsd(lambda P: 1e-6 * I_n - P, [P])
+            sdp.nsd(lambda P: P - bound * I_n, [P])
+        for i, k, s in cases:
+            ends = self.Pn[k : k + 2] if len(self.Pn) > 1 else self.Pn
+            T = factors[k : k + 2] if len(factors) > 1 else factors
+            S = _block_congruence(congruence(factors, k, s), loops[i])
+            for v in vertices:
+
+                def lmi(g, t, *ends, cl=loops[i], k=k, s=s, v=v, T=T, S=S):  # noqa: ANN001, ANN202
+                    Pn = {
+                        k + j: Tj.T @ P @ Tj for j, (Tj, P) in enumerate(zip(T, ends, strict=True))
+                    }
+                    M = S.T @ brl_matrix(cl, *storage.at(Pn, k, s, v), g) @ S
+                    return 0.5 * (M + tr(M)) + scal(t) * np.eye(M.shape[-1])
+
+                sdp.nsd(lmi, [self.gamma, self.t, *ends])
+
+    def storage(self, res: Solution) -> list[np.ndarray]:
+        """The node values of P in a solution (P_k = T_k' P̃_k T_k)."""
+        return [T.T @ np.asarray(res[p]) @ T for T, p in zip(self.factors, self.Pn, strict=True)]
+
+    def minimize_gamma(self) -> Solution:
+        """Minimize γ with every BRL matrix ≼ −margin·I."""
+        return self._solve({self.gamma: 1.0}, {self.t: self.margin})
+
+    def maximize_strictness(self, gamma: float) -> Solution:
+        """At γ, maximize t ≤ 1 with every BRL matrix ≼ −t I."""
+        return self._solve({self.t: -1.0}, {self.gamma: gamma})
+
+    def _solve(self, cost: dict, fixed: dict) -> Solution:
+        try:
+            return self.sdp.solve(cost, fixed, upper={self.t: 1.0})
+        except InfeasibleSdp as exc:
+            raise SynthesisError(
+                f"certificate SDP status {exc.status!r} (Clarabel {exc.raw_status}): no storage "
+                "function proves a bound; the closed loop may be unstable for some admissible "
+                "ρ(t)"
+            ) from exc

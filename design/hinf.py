@@ -25,7 +25,7 @@ from .genplant import (
     osborne_state_scaling,
     signal_scaling,
 )
-from .lmi import LmiSolution, solve_lmis
+from .lmi import LmiSolution, SynthesisSdp
 from .plant import MagLevPlant
 from .settings import PAPER_DESIGN
 from .weights import DesignPoint
@@ -121,12 +121,13 @@ def synthesize_lti(
     g = g_si.scaled(sc)
     rho = np.array([0.0])
     say(f"{name}: minimizing γ")
-    opt = solve_lmis([g], rho, bound=STORAGE_BOUND)
+    sdp = SynthesisSdp([g], rho, bound=STORAGE_BOUND)
+    opt = sdp.minimize_gamma()
     gamma = backoff * opt.gamma
     say(
         f"{name}: back-off to γ = {gamma:.5g} ({backoff:g} × γ_opt), maximizing the coupling margin"
     )
-    sol = solve_lmis([g], rho, gamma_fixed=gamma, bound=STORAGE_BOUND)
+    sol = sdp.maximize_coupling(gamma)
     K = sc.unscale_controller(*sol.controller(g, 0.0))
     norm, worst = verify_controller(g_si, K, gamma)
     t = time.perf_counter() - t0

@@ -26,16 +26,14 @@ from __future__ import annotations
 
 import logging
 import time
-import warnings
 from dataclasses import dataclass, field
 
-import cvxpy as cp
 import numpy as np
-from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import CLARABEL
 
 from ..errors import SynthesisError
 from .artifacts import interpolate
 from .genplant import GenPlant
+from .sdp import AffineSdp, InfeasibleSdp, block, scal, tr
 from .settings import Structure
 
 log = logging.getLogger(__name__)
@@ -135,67 +133,178 @@ class LmiSolution:
         return AK, BK, CK, DK
 
 
-class VerifiedClarabel(CLARABEL):
-    """Clarabel that also returns its last iterate when it stops with NumericalError or
-    InsufficientProgress (as "optimal_inaccurate"), which it often does close to the optimum of
-    these SDPs. Such a point is only accepted after `check_lmis` has verified it.
-    `raw_status` keeps Clarabel's own status word for the report.
-    """
-
-    STATUS_MAP = {
-        **CLARABEL.STATUS_MAP,
-        CLARABEL.NUMERICAL_ERROR: cp.OPTIMAL_INACCURATE,
-        CLARABEL.INSUFFICIENT_PROGRESS: cp.OPTIMAL_INACCURATE,
-    }
-    raw_status = ""
-
-    def name(self) -> str:
-        return "VERIFIED_CLARABEL"
-
-    def invert(self, solution, inverse_data):  # noqa: ANN001, ANN201 (cvxpy's signature)
-        VerifiedClarabel.raw_status = str(solution.status)
-        return super().invert(solution, inverse_data)
-
-
-def _sym(M: cp.Expression) -> cp.Expression:
-    return 0.5 * (M + M.T)
-
-
-def _hinf_lmi(
+def synthesis_lmi(
     g: GenPlant,
-    X: cp.Expression,
-    Y: cp.Expression,
-    dX: cp.Expression | None,
-    dY: cp.Expression | None,
-    Ah: cp.Variable,
-    Bh: cp.Variable,
-    Ch: cp.Variable,
-    Dh: cp.Variable,
-    gamma: cp.Expression,
-) -> cp.Expression:
-    """The synthesis LMI matrix at one grid point and rate vertex (must be < 0)."""
+    X: np.ndarray,
+    Y: np.ndarray,
+    dX: np.ndarray | float,
+    dY: np.ndarray | float,
+    Ah: np.ndarray,
+    Bh: np.ndarray,
+    Ch: np.ndarray,
+    Dh: np.ndarray,
+    gamma: float,
+) -> np.ndarray:
+    """The synthesis LMI matrix at one grid point and rate vertex (must be < 0); affine in
+    (X, Y, dX, dY, Â, B̂, Ĉ, D̂, γ)."""
     A, B1, B2, C1, C2, D11, D12, D21 = g.A, g.B1, g.B2, g.C1, g.C2, g.D11, g.D12, g.D21
     nw, nz = B1.shape[1], C1.shape[0]
     a11 = A @ Y + B2 @ Ch
     a12 = A + B2 @ Dh @ C2
     a22 = X @ A + Bh @ C2
-    h11 = a11 + a11.T - (dY if dY is not None else 0)
-    h22 = a22 + a22.T + (dX if dX is not None else 0)
-    h12 = a12 + Ah.T
+    h12 = a12 + tr(Ah)
     b1 = B1 + B2 @ Dh @ D21
     b2 = X @ B1 + Bh @ D21
     c1 = C1 @ Y + D12 @ Ch
     c2 = C1 + D12 @ Dh @ C2
     d = D11 + D12 @ Dh @ D21
-    M = cp.bmat(
+    M = block(
         [
-            [h11, h12, b1, c1.T],
-            [h12.T, h22, b2, c2.T],
-            [b1.T, b2.T, -gamma * np.eye(nw), d.T],
-            [c1, c2, d, -gamma * np.eye(nz)],
+            [a11 + tr(a11) - dY, h12, b1, tr(c1)],
+            [tr(h12), a22 + tr(a22) + dX, b2, tr(c2)],
+            [tr(b1), tr(b2), -scal(gamma) * np.eye(nw), tr(d)],
+            [c1, c2, d, -scal(gamma) * np.eye(nz)],
         ]
     )
-    return _sym(M)
+    return 0.5 * (M + tr(M))
+
+
+def coupling(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """[Y I; I X] (must be > 0)."""
+    n = X.shape[-1]
+    return block([[Y, np.eye(n)], [np.eye(n), X]])
+
+
+class SynthesisSdp:
+    """The synthesis LMIs of the scaled plants G(ρ_i) on the grid `rho`, built once.
+
+    `minimize_gamma()` gives γ_opt; `maximize_coupling(γ)` re-solves the same compiled problem
+    at γ (the back-off), maximizing t ≤ 1 in [Y I; I X] ⪰ t I. Every LMI holds with margin
+    `margin`; the storage matrices stay ⪯ `bound`·I. Solutions are verified by check_lmis.
+    """
+
+    def __init__(
+        self,
+        plants: list[GenPlant],
+        rho: np.ndarray,
+        basis: Basis = CONSTANT_BASIS,
+        nu: float = 0.0,
+        structure: Structure = "Y_const",
+        bound: float = 1e8,
+        margin: float = 1e-7,
+    ) -> None:
+        t0 = time.perf_counter()
+        self.plants, self.basis, self.nu, self.structure = plants, basis, nu, structure
+        self.rho = np.atleast_1d(np.asarray(rho, dtype=float))
+        self.margin = margin
+        n = plants[0].n
+        nu_in, ny = plants[0].B2.shape[1], plants[0].C2.shape[0]
+        nb = len(basis.powers)
+        sdp = self.sdp = AffineSdp()
+        self.gamma, self.t = sdp.scalar(), sdp.scalar()
+        self.Xk = [sdp.sym(n) for _ in range(1 if structure == "X_const" else nb)]
+        self.Yk = [sdp.sym(n) for _ in range(1 if structure == "Y_const" else nb)]
+        self.hats = [
+            (sdp.full(n, n), sdp.full(n, ny), sdp.full(nu_in, n), sdp.full(nu_in, ny))
+            for _ in self.rho
+        ]
+        nx, I_n = len(self.Xk), np.eye(n)
+        storage = self._storage
+        for i, (g, r) in enumerate(zip(plants, self.rho, strict=True)):
+            for v in (-nu, nu) if nu > 0 else (0.0,):
+
+                def lmi(gam, *vals, g=g, r=r, v=v):  # noqa: ANN001, ANN202
+                    (X, dX), (Y, dY) = storage(vals[:nx], r, v), storage(vals[nx:-4], r, v)
+                    L = synthesis_lmi(g, X, Y, dX, dY, *vals[-4:], gam)
+                    return L + margin * np.eye(L.shape[-1])
+
+                sdp.nsd(lmi, [self.gamma, *self.Xk, *self.Yk, *self.hats[i]])
+
+            def cpl(t, *vals, r=r):  # noqa: ANN001, ANN202
+                X, Y = storage(vals[:nx], r)[0], storage(vals[nx:], r)[0]
+                return scal(t) * np.eye(2 * n) - coupling(X, Y)
+
+            sdp.nsd(cpl, [self.t, *self.Xk, *self.Yk])
+            # a constant storage needs its bound once, a varying one at every grid point
+            for Vk in (self.Xk, self.Yk):
+                if i == 0 or len(Vk) > 1:
+                    sdp.nsd(lambda *vals, r=r: storage(vals, r)[0] - bound * I_n, Vk)
+        self.build_s = time.perf_counter() - t0
+        self._unreported_build_s = self.build_s  # counted in the first solve's solve_time
+
+    def _storage(
+        self, coeffs: tuple[np.ndarray, ...], r: float, v: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray | float]:
+        """(Σ f_k(r) V_k, Σ ∂f_k(r)·v V_k) of storage coefficients (one coefficient: constant)."""
+        if len(coeffs) == 1:
+            return coeffs[0], 0.0
+        f, df = self.basis.f(r), self.basis.df(r)
+        return sum(fk * V for fk, V in zip(f, coeffs, strict=True)), sum(
+            dk * v * V for dk, V in zip(df, coeffs, strict=True)
+        )
+
+    def minimize_gamma(self) -> LmiSolution:
+        """Minimize γ (coupling margin at least `margin`)."""
+        return self._solve({self.gamma: 1.0}, {self.t: self.margin}, None)
+
+    def maximize_coupling(self, gamma: float) -> LmiSolution:
+        """At γ, maximize the coupling margin t ≤ 1 (the back-off step)."""
+        return self._solve({self.t: -1.0}, {self.gamma: gamma}, gamma)
+
+    def _solve(self, cost: dict, fixed: dict, gamma_fixed: float | None) -> LmiSolution:
+        t0 = time.perf_counter()
+        try:
+            res = self.sdp.solve(cost, fixed, upper={self.t: 1.0})
+        except InfeasibleSdp as exc:
+            raise SynthesisError(
+                f"SDP status {exc.status!r} (Clarabel {exc.raw_status}): "
+                + (
+                    "no controller reaches this γ / rate bound; raise γ, lower ν or relax the "
+                    "weights"
+                    if exc.infeasible
+                    else "numerical failure; rescale the plant or change the grid"
+                )
+            ) from exc
+        if gamma_fixed is not None and res[self.t] <= 0:
+            raise SynthesisError(
+                f"no controller reaches γ = {gamma_fixed:.6g} at this rate bound: the largest "
+                f"coupling margin of [Y I; I X] is {res[self.t]:.3g} ≤ 0 (Clarabel "
+                f"{res.raw_status}); raise γ, lower ν or relax the weights"
+            )
+        n, nb = self.plants[0].n, len(self.basis.powers)
+
+        def coeffs(Vk: list) -> list[np.ndarray]:
+            # a constant storage is stored as its f_0 = 1 coefficient, so storage() stays uniform
+            vals = [np.asarray(res[V]) for V in Vk]
+            return vals + [np.zeros((n, n))] * (nb - len(vals))
+
+        sol = LmiSolution(
+            gamma=float(res[self.gamma]) if gamma_fixed is None else gamma_fixed,
+            rho=self.rho,
+            X=coeffs(self.Xk),
+            Y=coeffs(self.Yk),
+            Ahat=np.array([res[h[0]] for h in self.hats]),
+            Bhat=np.array([res[h[1]] for h in self.hats]),
+            Chat=np.array([res[h[2]] for h in self.hats]),
+            Dhat=np.array([res[h[3]] for h in self.hats]),
+            basis=self.basis,
+            structure=self.structure,
+            status=res.status,
+            solve_time=time.perf_counter() - t0 + self._unreported_build_s,
+            info={
+                "build_s": self.build_s,
+                "solve_s": res.solve_s,
+                "solver_iterations": res.iterations,
+                "clarabel_status": res.raw_status,
+            },
+        )
+        self._unreported_build_s = 0.0
+        check_lmis(sol, self.plants, self.nu)
+        log.debug(
+            f"  Clarabel: {res.raw_status} (verified), γ = {sol.gamma:.6g}, "
+            f"{res.iterations} iterations, {res.solve_s:.2f} s (build {self.build_s:.2f} s)"
+        )
+        return sol
 
 
 def solve_lmis(
@@ -211,107 +320,12 @@ def solve_lmis(
     """Minimize γ over the grid (or, with gamma_fixed, maximize the coupling margin at that γ).
 
     plants: scaled generalized plants G(ρ_i); rho: grid [rad]; nu: rate bound |ρ̇| ≤ ν [rad/s].
-    bound: upper bound on the storage matrices; margin: strictness of the LMIs.
+    bound: upper bound on the storage matrices; margin: strictness of the LMIs. One solve of a
+    SynthesisSdp (build one and call its methods to solve both steps without rebuilding).
     Raises SynthesisError with the solver status when the SDP fails.
     """
-    say = log.debug
-    t0 = time.perf_counter()
-    rho = np.atleast_1d(np.asarray(rho, dtype=float))
-    n = plants[0].n
-    nu_in, ny = plants[0].B2.shape[1], plants[0].C2.shape[0]
-    nb = len(basis.powers)
-    X_const = structure == "X_const"
-    Y_const = structure == "Y_const"
-    Xk = [cp.Variable((n, n), symmetric=True) for _ in range(1 if X_const else nb)]
-    Yk = [cp.Variable((n, n), symmetric=True) for _ in range(1 if Y_const else nb)]
-    gamma = cp.Variable() if gamma_fixed is None else cp.Constant(gamma_fixed)
-    t_cpl = cp.Variable()
-    cons: list[cp.Constraint] = []
-    hats = []
-    rate_vertices = (-nu, nu) if nu > 0 else (0.0,)
-    I_n = np.eye(n)
-    for i, (g, r) in enumerate(zip(plants, rho, strict=True)):
-        f, df = basis.f(r), basis.df(r)
-        X = Xk[0] if X_const else sum(f[k] * Xk[k] for k in range(nb))
-        Y = Yk[0] if Y_const else sum(f[k] * Yk[k] for k in range(nb))
-        Ah = cp.Variable((n, n))
-        Bh = cp.Variable((n, ny))
-        Ch = cp.Variable((nu_in, n))
-        Dh = cp.Variable((nu_in, ny))
-        hats.append((Ah, Bh, Ch, Dh))
-        for v in rate_vertices:
-            dX = None if X_const or v == 0 else sum(df[k] * v * Xk[k] for k in range(nb))
-            dY = None if Y_const or v == 0 else sum(df[k] * v * Yk[k] for k in range(nb))
-            L = _hinf_lmi(g, X, Y, dX, dY, Ah, Bh, Ch, Dh, gamma)
-            cons.append(L << -margin * np.eye(L.shape[0]))
-        cpl = _sym(cp.bmat([[Y, I_n], [I_n, X]]))
-        if gamma_fixed is None:
-            cons.append(cpl >> margin * np.eye(2 * n))
-        else:
-            cons.append(cpl >> t_cpl * np.eye(2 * n))
-        # a constant storage needs its bound once, a varying one at every grid point
-        if i == 0 or not X_const:
-            cons.append(_sym(X) << bound * I_n)
-        if i == 0 or not Y_const:
-            cons.append(_sym(Y) << bound * I_n)
-    if gamma_fixed is None:
-        objective = cp.Minimize(gamma)
-    else:
-        objective = cp.Maximize(t_cpl)
-        cons.append(t_cpl <= 1.0)
-    prob = cp.Problem(objective, cons)
-    t1 = time.perf_counter()
-    say(f"  SDP: {len(cons)} constraints, {sum(v.size for v in prob.variables())} variables")
-    try:
-        with warnings.catch_warnings():  # inaccurate iterates are verified below
-            warnings.simplefilter("ignore", UserWarning)
-            prob.solve(solver=VerifiedClarabel())
-    except cp.error.SolverError as exc:
-        raise SynthesisError(
-            f"Clarabel failed ({exc}); the problem is probably badly scaled: "
-            "scale the generalized plant (design.genplant) before solving"
-        ) from exc
-    t2 = time.perf_counter()
-    if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-        raise SynthesisError(
-            f"SDP status {prob.status!r}: "
-            + (
-                "no controller reaches this γ / rate bound; raise γ, lower ν or relax the weights"
-                if "infeasible" in prob.status
-                else "numerical failure; rescale the plant or change the grid"
-            )
-        )
-    sol = LmiSolution(
-        gamma=float(gamma.value),
-        rho=rho,
-        X=[np.asarray(0.5 * (x.value + x.value.T)) for x in Xk],
-        Y=[np.asarray(0.5 * (y.value + y.value.T)) for y in Yk],
-        Ahat=np.array([h[0].value for h in hats]),
-        Bhat=np.array([h[1].value for h in hats]),
-        Chat=np.array([h[2].value for h in hats]),
-        Dhat=np.array([h[3].value for h in hats]),
-        basis=basis,
-        structure=structure,
-        status=prob.status,
-        solve_time=t2 - t0,
-        info={
-            "build_s": t1 - t0,
-            "solve_s": t2 - t1,
-            "solver_iterations": prob.solver_stats.num_iters,
-            "clarabel_status": VerifiedClarabel.raw_status,
-        },
-    )
-    # a constant storage is stored as its f_0 = 1 coefficient, so storage() stays uniform
-    if X_const:
-        sol.X = [sol.X[0]] + [np.zeros((n, n))] * (nb - 1)
-    if Y_const:
-        sol.Y = [sol.Y[0]] + [np.zeros((n, n))] * (nb - 1)
-    check_lmis(sol, plants, nu)
-    say(
-        f"  Clarabel: {VerifiedClarabel.raw_status} (verified), γ = {sol.gamma:.6g}, "
-        f"{sol.info['solver_iterations']} iterations, {t2 - t1:.2f} s (build {t1 - t0:.2f} s)"
-    )
-    return sol
+    sdp = SynthesisSdp(plants, rho, basis, nu, structure, bound, margin)
+    return sdp.minimize_gamma() if gamma_fixed is None else sdp.maximize_coupling(gamma_fixed)
 
 
 def check_lmis(sol: LmiSolution, plants: list[GenPlant], nu: float, tol: float = 1e-6) -> None:
@@ -321,7 +335,6 @@ def check_lmis(sol: LmiSolution, plants: list[GenPlant], nu: float, tol: float =
     [Y I; I X] may touch singularity at the optimal γ (the back-off step moves away from it).
     """
     worst_lmi, worst_cpl = -np.inf, np.inf
-    n = plants[0].n
     rate_vertices = (-nu, nu) if nu > 0 else (0.0,)
     for i, (g, r) in enumerate(zip(plants, sol.rho, strict=True)):
         X, Y = sol.storage(r)
@@ -330,10 +343,9 @@ def check_lmis(sol: LmiSolution, plants: list[GenPlant], nu: float, tol: float =
         for v in rate_vertices:
             dX = sum(d * v * Xk for d, Xk in zip(df, sol.X, strict=True))
             dY = sum(d * v * Yk for d, Yk in zip(df, sol.Y, strict=True))
-            L = _hinf_lmi(g, X, Y, dX, dY, Ah, Bh, Ch, Dh, sol.gamma).value
-            ev = np.linalg.eigvalsh(L)
+            ev = np.linalg.eigvalsh(synthesis_lmi(g, X, Y, dX, dY, Ah, Bh, Ch, Dh, sol.gamma))
             worst_lmi = max(worst_lmi, ev[-1] / max(1.0, np.abs(ev).max()))
-        ev = np.linalg.eigvalsh(np.block([[Y, np.eye(n)], [np.eye(n), X]]))
+        ev = np.linalg.eigvalsh(coupling(X, Y))
         worst_cpl = min(worst_cpl, ev[0] / max(1.0, np.abs(ev).max()))
     sol.max_eig_lmi = float(worst_lmi)
     sol.min_eig_coupling = float(worst_cpl)

@@ -24,7 +24,7 @@ from .artifacts import ControllerTable
 from .certificate import Certificate, certify
 from .genplant import GenPlant, Scaling, generalized_plant
 from .hinf import STORAGE_BOUND, closed_loop, design_scaling, hinf_norm
-from .lmi import Basis, LmiSolution, solve_lmis
+from .lmi import Basis, LmiSolution, SynthesisSdp, solve_lmis
 from .plant import MagLevPlant, require
 from .settings import PAPER_DESIGN, REPRESENTATIONS, DesignSettings, Representation, Structure
 from .weights import ScheduledWeights
@@ -37,13 +37,13 @@ SS = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 # the closed loop that runs is proven by the certificate, which certified_lpv requires.
 # Measured at ν = 0.1°/s, 20 points, the paper's basis {1, r², r⁴}, back-off 1.05 (γ_opt,
 # certificate on grid + midpoints, max frozen norm and min PM / |GM| on 400 ρ):
-#   grid table     1.809, 1.749, 1.457, 36.35° / 12.89 dB
-#   361 formula    1.809, 1.773, 1.761, 34.94° / 11.68 dB (PM dip between grid points at 176°)
-#   basis {1, r, r², r³, r⁴}, grid: 1.179, 1.378 (> 1.05 γ = 1.300: refused), 1.234,
-#     41.29° / 13.81 dB, but in the time domain worse (τ_d opposing, 1.6×: overshoot 20 % vs 12 %)
-#   the same, 361 formula: a frozen loop is unstable near ρ = 0.46° (pole +9.8 1/s)
-# X_const: γ 3.58, PM 39.97°, misses the 0.1° pointing band. At ν = 1°/s 'both' fails its
-# checks: use 'X_const' there.
+#   grid table     1.809, 1.704, 1.457, 36.38° / 12.83 dB
+#   361 formula    1.809, 1.822, 1.592, 35.22° / 11.80 dB (PM dip between grid points at 176°)
+#   basis {1, r, r², r³, r⁴}, grid: 1.180, 1.692 (> 1.05 γ = 1.300: refused), 1.233,
+#     41.24° / 13.79 dB, but in the time domain worse (τ_d opposing, 1.6×: overshoot 20 % vs 12 %)
+#   the same, 361 formula: frozen loops are unstable between 4.75° and 33.2° (pole +9.9 1/s)
+# X_const: γ 3.76 (certificate 1.64), PM 39.99°, misses the 0.1° pointing band. At ν = 1°/s
+# 'both' fails its checks: use 'X_const' there.
 
 
 @dataclass
@@ -84,6 +84,7 @@ def synthesize_lpv(
     backoff: float = PAPER_DESIGN.backoff,
     table_points: int = PAPER_DESIGN.table_points,
     representation: Representation = PAPER_DESIGN.representation,
+    frozen_gamma: np.ndarray | None = None,
 ) -> LpvDesign:
     """LPV controller K(ρ) for the scheduled weights; ν [rad/s] bounds |ρ̇|.
 
@@ -92,6 +93,8 @@ def synthesize_lpv(
     within the synthesis LMIs themselves. basis: default powers PAPER_DESIGN.basis_powers of
     r = ρ/ρ_a. representation "grid": the table holds the controller at the synthesis grid
     points; "dense": the reconstruction formula at table_points evenly spaced ρ.
+    frozen_gamma: the frozen LTI optima at the grid points if already known (the design
+    pipeline's frozen grid has them); otherwise they are computed here.
     """
     say = log.info
     require(isinstance(grid_points, int) and grid_points >= 2, "grid_points", grid_points, ">= 2")
@@ -118,16 +121,18 @@ def synthesize_lpv(
     )
 
     t1 = time.perf_counter()
-    frozen = np.array([solve_lmis([g], np.array([0.0]), bound=STORAGE_BOUND).gamma for g in gs])
+    if frozen_gamma is None:
+        frozen = frozen_optima(gs)
+    else:
+        frozen = np.asarray(frozen_gamma, dtype=float)
+        require(frozen.shape == rho.shape, "frozen_gamma", frozen.shape, f"shape {rho.shape}")
     times["frozen_s"] = time.perf_counter() - t1
     say(f"LPV: frozen LTI optima {frozen.min():.4g}…{frozen.max():.4g} ({times['frozen_s']:.1f} s)")
 
     t2 = time.perf_counter()
     say(f"LPV: minimizing γ ({structure}, basis {basis.describe()}, ν = {np.degrees(nu):g}°/s)")
-    opt = solve_lmis(gs, rho, basis, nu, structure, bound=STORAGE_BOUND)
-    gamma = backoff * opt.gamma
-    say(f"LPV: back-off to γ = {gamma:.5g} ({backoff:g} × γ_opt)")
-    sol = solve_lmis(gs, rho, basis, nu, structure, gamma_fixed=gamma, bound=STORAGE_BOUND)
+    opt, sol = lpv_lmis(gs, rho, basis, nu, structure, backoff)
+    gamma = sol.gamma
     times["synthesis_s"] = time.perf_counter() - t2
 
     t3 = time.perf_counter()
@@ -148,6 +153,27 @@ def synthesize_lpv(
     return LpvDesign(
         rho, nu, structure, basis, opt.gamma, gamma, backoff, frozen, table, sol, sc, times
     )
+
+
+def frozen_optima(plants: list[GenPlant]) -> np.ndarray:
+    """The LTI optimum γ of each (scaled) frozen plant: no LPV controller does better."""
+    return np.array([solve_lmis([g], np.array([0.0]), bound=STORAGE_BOUND).gamma for g in plants])
+
+
+def lpv_lmis(
+    plants: list[GenPlant],
+    rho: np.ndarray,
+    basis: Basis,
+    nu: float,
+    structure: Structure,
+    backoff: float,
+) -> tuple[LmiSolution, LmiSolution]:
+    """(γ-minimizing solution, back-off solution) of the LPV synthesis LMIs: γ_opt first, then
+    at backoff·γ_opt the coupling margin is maximized, on the same compiled SDP."""
+    sdp = SynthesisSdp(plants, rho, basis, nu, structure, bound=STORAGE_BOUND)
+    opt = sdp.minimize_gamma()
+    log.info(f"LPV: back-off to γ = {backoff * opt.gamma:.5g} ({backoff:g} × γ_opt)")
+    return opt, sdp.maximize_coupling(backoff * opt.gamma)
 
 
 def controller_at(
@@ -215,7 +241,7 @@ def certify_design(
     for r in rho:
         g: GenPlant = generalized_plant(plant, weights.at(r)).scaled(sc)
         loops.append(closed_loop(g, sc.scale_controller(*design.table.at(r))))
-    return certify(loops, rho, design.basis, nu)
+    return certify(loops, rho, nu, nodes=design.rho_grid)
 
 
 def lpv_margins(plant: MagLevPlant, table: ControllerTable, rho: np.ndarray) -> dict:
@@ -269,14 +295,17 @@ def dense_checks(
 
 
 def certified_lpv(
-    plant: MagLevPlant, weights: ScheduledWeights, settings: DesignSettings = PAPER_DESIGN
+    plant: MagLevPlant,
+    weights: ScheduledWeights,
+    settings: DesignSettings = PAPER_DESIGN,
+    frozen_gamma: np.ndarray | None = None,
 ) -> CertifiedLpv:
     """LPV synthesis, certificate and dense checks; raises SynthesisError unless all pass.
 
     A controller table is returned only if the rate-bounded certificate (on the synthesis grid
     and its midpoints, of the table as shipped) and every frozen H∞ norm on
     settings.check_points evenly spaced ρ stay within settings.check_tolerance·γ and every frozen
-    closed loop is stable.
+    closed loop is stable. frozen_gamma: the frozen LTI optima on the synthesis grid, if known.
     """
     d = synthesize_lpv(
         plant,
@@ -288,6 +317,7 @@ def certified_lpv(
         backoff=settings.backoff,
         table_points=settings.table_points,
         representation=settings.representation,
+        frozen_gamma=frozen_gamma,
     )
     t1 = time.perf_counter()
     cert_rho = certificate_grid(d.rho_grid)

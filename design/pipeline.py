@@ -297,7 +297,9 @@ def run_design(
             settings.nu_deg_s,
             settings.grid_points,
         )
-        certified = certified_lpv(plant, weights, settings)
+        # the frozen grid above solved the frozen LTI problems already: not again
+        frozen = np.array([row["gamma_lmi"] for row in grid])
+        certified = certified_lpv(plant, weights, settings, frozen_gamma=frozen)
         step("lpv", t0)
     times["total"] = time.perf_counter() - t_start
     log.info("== design done in %.2f s", times["total"])

@@ -36,8 +36,8 @@ class DesignSettings:
     backoff: float = 1.05
     lti_backoff: float = 1.02
     # "grid": measured better in the time domain in both disturbance directions (τ_d opposing,
-    # 1.6×: overshoot 12.0 % and inside 1° at 509 s, where the 361-entry formula table never
-    # reaches 180°) and on its frozen checks (max frozen norm 1.46 vs 1.76, min PM 36.4° vs 34.9°)
+    # 1.6×: overshoot 12.1 % and inside 1° at 510 s, where the 361-entry formula table never
+    # reaches 180°) and on its frozen checks (max frozen norm 1.46 vs 1.59, min PM 36.4° vs 35.2°)
     representation: Representation = "grid"
     table_points: int = 361
     check_points: int = 400

@@ -15,7 +15,7 @@ from maglev_lpv.design.hinf import (
     synthesize_lti,
     verify_controller,
 )
-from maglev_lpv.design.lmi import check_lmis, solve_lmis
+from maglev_lpv.design.lmi import SynthesisSdp, check_lmis, solve_lmis
 from maglev_lpv.design.plant import NOMINAL_PLANT
 from maglev_lpv.design.weights import paper_weights, pointing_point, slewing_point
 
@@ -66,18 +66,16 @@ def _scaled_pointing_plant():
     return generalized_plant(NOMINAL_PLANT, POINTS["pointing"]).scaled(sc)
 
 
-def test_infeasible_sdp_raises_with_status():
+@pytest.mark.parametrize("fraction", [0.0, 0.5, 0.99])
+def test_gamma_below_optimum_raises_with_status(fraction):
+    """Below γ_opt the fixed-γ SDP only finds a negative coupling margin: it must say so."""
     g = _scaled_pointing_plant()
-    with pytest.raises(SynthesisError, match=r"SDP status '[a-z_]*infeasible[a-z_]*'"):
-        solve_lmis([g], np.array([0.0]), gamma_fixed=0.0, bound=STORAGE_BOUND)
-
-
-def test_gamma_below_optimum_raises_with_status():
-    """Below γ_opt the fixed-γ SDP only finds a negative coupling margin: it must not verify."""
-    g = _scaled_pointing_plant()
-    opt = solve_lmis([g], np.array([0.0]), bound=STORAGE_BOUND)
-    with pytest.raises(SynthesisError, match=r"does not verify \(status [a-z_]+\)"):
-        solve_lmis([g], np.array([0.0]), gamma_fixed=0.5 * opt.gamma, bound=STORAGE_BOUND)
+    sdp = SynthesisSdp([g], np.array([0.0]), bound=STORAGE_BOUND)
+    gamma = fraction * sdp.minimize_gamma().gamma
+    with pytest.raises(
+        SynthesisError, match=r"no controller reaches γ = .* margin .* ≤ 0 \(Clarabel [A-Za-z]+\)"
+    ):
+        sdp.maximize_coupling(gamma)
 
 
 def test_perturbed_lmi_solution_does_not_verify_and_names_status():

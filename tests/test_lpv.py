@@ -11,7 +11,7 @@ from maglev_lpv.design.artifacts import read_controller
 from maglev_lpv.design.certificate import certify
 from maglev_lpv.design.genplant import generalized_plant
 from maglev_lpv.design.hinf import STORAGE_BOUND, closed_loop, design_scaling, synthesize_lti
-from maglev_lpv.design.lmi import CONSTANT_BASIS, solve_lmis
+from maglev_lpv.design.lmi import solve_lmis
 from maglev_lpv.design.lpv import (
     certified_lpv,
     certify_design,
@@ -102,20 +102,14 @@ def pointing_loop():
 
 def test_certificate_of_one_lti_loop_bounds_its_hinf_norm():
     loop, norm = pointing_loop()
-    cert = certify([loop], np.array([0.0]), CONSTANT_BASIS, 0.0)
+    cert = certify([loop], np.array([0.0]), 0.0)
     assert cert.max_frozen_hinf == pytest.approx(norm, rel=1e-6)
     assert cert.gamma >= norm and cert.max_eig_lmi <= 1e-6 and cert.min_eig_P > 0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the bounded real lemma is exact for one LTI loop, but Clarabel solves this SDP "
-    "badly (NumericalError; closed-loop poles from -5e-5 to -1000 1/s): measured 20.1 for a loop "
-    "of H∞ norm 0.978 (slewing: 2.8 for 1.11), so the LPV certificate may be as loose.",
-)
 def test_certificate_of_one_lti_loop_is_tight():
     loop, norm = pointing_loop()
-    cert = certify([loop], np.array([0.0]), CONSTANT_BASIS, 0.0)
+    cert = certify([loop], np.array([0.0]), 0.0)
     assert cert.gamma <= 1.03 * norm
 
 
@@ -125,7 +119,7 @@ def test_certificate_refuses_an_unstable_loop():
     g = generalized_plant(NOMINAL_PLANT, WEIGHTS.pointing).scaled(sc)
     loop = closed_loop(g, (A, B, -C, -D))
     with pytest.raises(SynthesisError, match="unstable at ρ = 0°"):
-        certify([loop], np.array([0.0]), CONSTANT_BASIS, 0.0)
+        certify([loop], np.array([0.0]), 0.0)
 
 
 def test_frozen_norms_on_dense_grid(design, dense_norms):
@@ -157,10 +151,11 @@ def test_gain_margin_on_dense_grid(design, dense):
 @pytest.mark.xfail(
     strict=True,
     reason="target PM >= 40° not reached with the paper's weights and storage basis: min PM "
-    "36.35° (grid table; 34.94° with the 361-entry formula table, 39.97° with X constant at "
-    "γ 3.76). The basis {1, r, r², r³, r⁴} reaches 41.29° but its certificate (1.378) exceeds "
-    "1.05 γ and it loses in the time domain (1.6×, τ_d opposing: overshoot 20 % vs 12 %); "
-    "the paper's LPVTools design reports 44.03°. Not loosened.",
+    "36.38° (grid table; 35.22° with the 361-entry formula table, 39.99° with X constant at "
+    "γ 3.76). The basis {1, r, r², r³, r⁴} reaches 41.24° but its certificate (1.692) exceeds "
+    "1.05 γ = 1.300 and it loses in the time domain (1.6×, τ_d opposing: overshoot 20 % vs "
+    "12 %); every frozen LTI optimum has PM ≥ 44.7°, the paper's LPVTools design 44.03°. "
+    "Not loosened.",
 )
 def test_phase_margin_on_dense_grid(design, dense):
     m = lpv_margins(NOMINAL_PLANT, design.table, dense)
@@ -180,7 +175,7 @@ def test_infeasible_gamma_is_reported(design):
         generalized_plant(NOMINAL_PLANT, WEIGHTS.at(r)).scaled(design.scaling)
         for r in design.rho_grid
     ]
-    with pytest.raises(SynthesisError, match="infeasible|does not verify"):
+    with pytest.raises(SynthesisError, match="no controller reaches γ"):
         solve_lmis(
             gs,
             design.rho_grid,

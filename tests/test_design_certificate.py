@@ -1,0 +1,92 @@
+"""The certificate's proof step: what `brl_gain` accepts is a bound, what it refuses is not."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from maglev_lpv.design.certificate import (
+    PiecewiseLinear,
+    brl_gain,
+    certainly_negative,
+    certify,
+    riccati_factor,
+)
+from maglev_lpv.design.genplant import generalized_plant
+from maglev_lpv.design.hinf import closed_loop, design_scaling, hinf_norm, synthesize_lti
+from maglev_lpv.design.plant import NOMINAL_PLANT
+from maglev_lpv.design.weights import paper_weights
+
+from maglev_lpv.errors import SynthesisError
+
+WEIGHTS = paper_weights()
+
+
+@pytest.fixture(scope="module")
+def loop():
+    """The pointing H∞ design's weighted closed loop (scaled coordinates) and its H∞ norm."""
+    sc = design_scaling(NOMINAL_PLANT, [WEIGHTS.pointing])
+    lti = synthesize_lti(NOMINAL_PLANT, WEIGHTS.pointing, scaling=sc)
+    g = generalized_plant(NOMINAL_PLANT, WEIGHTS.pointing).scaled(sc)
+    cl = closed_loop(g, sc.scale_controller(*lti.K))
+    return cl, hinf_norm(cl)
+
+
+def test_equilibration_proves_a_badly_scaled_but_definite_matrix():
+    M = np.diag([-1.0, -1e-20])  # negative definite, its norm 1e20 times its smallest eigenvalue
+    assert certainly_negative(M, np.zeros((2, 2)))[0]
+
+
+def test_a_matrix_within_rounding_of_singular_is_not_proved():
+    M = np.array([[-1.0, 1.0], [1.0, -1.0 - 1e-17]])  # eigenvalue −5e-18, below rounding
+    assert not certainly_negative(M, np.zeros((2, 2)))[0]
+    # and an entry error bound the size of that margin refuses a clearly definite matrix too
+    assert not certainly_negative(-np.eye(2), np.full((2, 2), 2.0))[0]
+
+
+def one_point(loop_, P: np.ndarray) -> float:
+    storage = PiecewiseLinear(np.array([0.0]))
+    n = loop_[0].shape[0]
+    return brl_gain([loop_], storage.cases(np.array([0.0])), storage, (0.0,), [P], [np.eye(n)])[0]
+
+
+def test_riccati_factor_solves_the_bounded_real_riccati_equation(loop):
+    cl, norm = loop
+    A, B, C, D = cl
+    g = 1.2 * norm
+    T = riccati_factor(cl, g)
+    X = T.T @ T
+    R = g * np.eye(B.shape[1]) - D.T @ D / g
+    L = X @ B + C.T @ D / g
+    residual = A.T @ X + X @ A + C.T @ C / g + L @ np.linalg.solve(R, L.T)
+    assert np.abs(residual).max() <= 1e-8 * np.abs(A.T @ X).max()
+    # below the H∞ norm there is no stabilizing solution: the identity is returned instead
+    np.testing.assert_array_equal(riccati_factor(cl, 0.5 * norm), np.eye(A.shape[0]))
+
+
+def test_storage_that_is_not_positive_definite_or_not_dissipative_proves_nothing(loop):
+    cl, norm = loop
+    n = cl[0].shape[0]
+    assert one_point(cl, -np.eye(n)) == np.inf
+    # positive definite, but P A + A'P is not negative definite for this loop
+    T = riccati_factor(cl, 1.2 * norm)
+    P = T.T @ T
+    P_bad = P + 1e3 * np.linalg.eigvalsh(P)[-1] * np.outer(np.eye(n)[0], np.eye(n)[0])
+    assert one_point(cl, P_bad) == np.inf
+
+
+def test_certificate_of_one_lti_loop_is_a_tight_proof(loop):
+    cl, norm = loop
+    cert = certify([cl], np.array([0.0]), 0.0)
+    assert norm <= cert.gamma <= 1.001 * norm
+    assert cert.max_eig_lmi < 0 and cert.min_eig_P > 0
+
+
+def test_unstable_loop_is_refused(loop):
+    A, B, C, D = loop[0]
+    with pytest.raises(SynthesisError, match="unstable at ρ = 0°"):
+        certify([(A + 1e-3 * np.eye(A.shape[0]), B, C, D)], np.array([0.0]), 0.0)
+
+
+def test_storage_nodes_must_be_grid_points(loop):
+    with pytest.raises(ValueError, match="storage node"):
+        certify([loop[0], loop[0]], np.array([0.0, 1.0]), 0.0, nodes=np.array([0.0, 0.5]))
