@@ -133,6 +133,8 @@ def lpv_entry(c: CertifiedLpv) -> dict:
             "max_relative_lmi_eig": cert.max_eig_lmi,
             "max_frozen_hinf_on_grid": cert.max_frozen_hinf,
             "clarabel_status": cert.status,
+            "solver_gamma": cert.solver_gamma,
+            "storage": "piecewise linear between the synthesis grid points",
         },
         "dense_grid": {
             "rho": dense.rho.tolist(),
