@@ -208,13 +208,26 @@ def design_lti(
     return LtiResult(d, rho, point, g_ref, t_ref, m, m_ref)
 
 
-def frozen_grid(plant: MagLevPlant, weights: ScheduledWeights, rho: np.ndarray) -> list[dict]:
-    """LMI γ_opt (full synthesis and verification) vs slycot γ at every frozen grid point."""
+def frozen_grid(
+    plant: MagLevPlant,
+    weights: ScheduledWeights,
+    rho: np.ndarray,
+    known: dict[DesignPoint, LtiResult] | None = None,
+) -> list[dict]:
+    """LMI γ_opt (full synthesis and verification) vs slycot γ at every frozen grid point.
+
+    known: LTI results already computed for some design points (the pointing and slewing
+    controllers at the grid's ends); those points are not solved again.
+    """
     rows = []
     for i, r in enumerate(rho):
         point = weights.at(r)
-        d = synthesize_lti(plant, point, f"frozen {i + 1}")
-        g_ref, _K, t_ref = _timed_slycot(plant, point)
+        if known and point in known:
+            k = known[point]
+            d, g_ref, t_ref = k.design, k.gamma_slycot, k.slycot_time_s
+        else:
+            d = synthesize_lti(plant, point, f"frozen {i + 1}")
+            g_ref, _K, t_ref = _timed_slycot(plant, point)
         rows.append(
             {
                 "rho": float(r),
@@ -283,7 +296,7 @@ def run_design(
     t0 = time.perf_counter()
     rho = weights.grid(settings.grid_points)
     log.info("== frozen grid: LMI vs slycot γ at %d points", rho.size)
-    grid = frozen_grid(plant, weights, rho)
+    grid = frozen_grid(plant, weights, rho, known={r.point: r for r in lti.values()})
     worst = max(grid, key=lambda row: abs(row["ratio"] - 1.0))
     log.info("   worst ratio %.5f at ρ = %.3f°", worst["ratio"], worst["rho_deg"])
     step("frozen_grid", t0)
