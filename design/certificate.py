@@ -36,6 +36,8 @@ BRL_SLACKS = (0.01, 0.03, 0.1, 0.3, 1.0)
 # which every matrix passes `certainly_negative` gives the certificate
 GAMMA_STEPS = (1e-9, 1e-7, 1e-5, 1e-4, 1e-3, 1e-2, 0.03, 0.1, 0.3, 1.0)
 EPS = np.finfo(float).eps
+LD = np.longdouble  # extended precision where numpy has it (else double: bounds stay valid)
+EPS_LD = float(np.finfo(LD).eps)
 
 SS = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -122,14 +124,18 @@ def certify(
         raise ValueError("certify: every storage node must be one of the grid points rho")
     cases = storage.cases(rho)
     vertices = (-nu, nu) if nu > 0 else (0.0,)
-    loops = _scaled(loops, osborne([cl[:3] for cl in loops]))
+    t = osborne([cl[:3] for cl in loops])
+    scaled = _scaled(loops, t)
     say(f"  certificate SDP: {len(rho)} grid points × {len(vertices)} rate vertices")
     # the solver works on P_k = T_k' P̃_k T_k, with T_k from each node's Riccati solution
-    factors = [riccati_factor(loops[i], 1.2 * norms[i]) for i in at_node]
-    brl = BrlSdp(loops, cases, storage, vertices, factors, bound, margin)
+    factors = [riccati_factor(scaled[i], 1.2 * norms[i]) for i in at_node]
+    brl = BrlSdp(scaled, cases, storage, vertices, factors, bound, margin)
+    # the proof is about the loops as given (the scaling, rounded, is not a similarity):
+    # the state scaling becomes part of each node's coordinates
+    factors = [T / t[None, :] for T in factors]
     res = brl.minimize_gamma()
     g_solver = res[brl.gamma]
-    gain, worst, min_p = brl_gain(loops, cases, storage, vertices, brl.storage(res), factors)
+    gain, worst, min_p = brl_gain(loops, cases, storage, vertices, brl.node_values(res), factors)
     say(f"  certificate: SDP γ {g_solver:.5g} ({res.raw_status}), proved by its P {gain:.5g}")
     g_start = max(g_solver, frozen)
     for slack in BRL_SLACKS:
@@ -137,7 +143,9 @@ def certify(
             break
         g_solver = (1.0 + slack) * g_start
         res = brl.maximize_strictness(g_solver)
-        gain, worst, min_p = brl_gain(loops, cases, storage, vertices, brl.storage(res), factors)
+        gain, worst, min_p = brl_gain(
+            loops, cases, storage, vertices, brl.node_values(res), factors
+        )
         say(f"  certificate: at γ {g_solver:.5g} ({res.raw_status}), proved by its P {gain:.5g}")
     if not np.isfinite(gain):
         raise SynthesisError(
@@ -157,7 +165,7 @@ def certify(
 
 
 def _scaled(loops: list[SS], t: np.ndarray) -> list[SS]:
-    """The loops in the state coordinates x = diag(t) x̃."""
+    """The loops in the state coordinates x = diag(t) x̃ (rounded: for the solver only)."""
     return [
         (A * t[None, :] / t[:, None], B / t[:, None], C * t[None, :], D) for A, B, C, D in loops
     ]
@@ -247,34 +255,33 @@ def brl_gain(
     Pn: list[np.ndarray],
     factors: list[np.ndarray],
 ) -> tuple[float, float, float]:
-    """The induced-L2 bound that the storage with node values Pn proves on the grid.
+    """The induced-L2 bound that the storage with node values Pn proves on the grid; Pn[k] is
+    given in node k's coordinates: the storage is P_k = F_k' Pn[k] F_k with F_k = factors[k].
 
     Each case is checked in the coordinates x̃ = T̄ x of `congruence` (where P ≈ I; the BRL
     matrix transforms by a congruence, which keeps its inertia). With Q = P A + A'P + ∂P ≺ 0
     and Z = [B'P; C], the BRL matrix is negative definite iff γ I ≻ [0 D'; D 0] − Z Q⁻¹ Z'
     (Schur complement), so the smallest γ is that matrix's largest eigenvalue. The bound is the
     largest of these, raised by GAMMA_STEPS until `certainly_negative` proves every BRL matrix
-    negative definite in spite of the rounding in forming it (P ≻ 0 is proved the same way).
-    What is proved is the loop as represented in those coordinates (the similarity transform is
-    computed in double precision). Returns (γ, the largest eigenvalue relative to its matrix's
-    norm — of a Q if one fails, else of the BRL matrices at γ —, the smallest eigenvalue of P at
-    the nodes); γ is inf when P proves nothing.
+    negative definite in spite of the rounding in forming it and in transforming loop and
+    storage to those coordinates (`_transformed`; P ≻ 0 is proved the same way). Returns (γ,
+    the largest eigenvalue relative to its matrix's norm — of a Q if one fails, else of the BRL
+    matrices at γ —, the smallest eigenvalue of the Pn); γ is inf when P proves nothing.
     """
     min_p = float(min(np.linalg.eigvalsh(P)[0] for P in Pn))
     terms = []
     for i, k, s in cases:
         Ti = congruence(factors, k, s)
-        for v in vertices:
-            terms.append(_transformed(loops[i], *storage.at(Pn, k, s, v), Ti))
-    if not all(certainly_negative(-P, 2 * EPS * np.abs(P))[0] for _, P, _ in terms):
+        terms += _transformed(loops[i], storage, Pn, factors, k, s, vertices, Ti)
+    if not all(certainly_negative(-P, 2 * EPS * np.abs(P) + eP)[0] for _, P, _, eP, _ in terms):
         return np.inf, np.nan, min_p
     gamma, worst = 0.0, -np.inf
-    for cl, P, dP in terms:
+    for cl, P, dP, _, eM in terms:
         A, B, C, D = cl
         n = A.shape[0]
         Q = P @ A + A.T @ P + dP
         Q = 0.5 * (Q + Q.T)
-        ok, rel = certainly_negative(Q, brl_rounding(cl, P, dP)[:n, :n])
+        ok, rel = certainly_negative(Q, (brl_rounding(cl, P, dP) + eM)[:n, :n])
         worst = max(worst, rel)
         if not ok:
             return np.inf, worst, min_p
@@ -288,8 +295,8 @@ def brl_gain(
     for step in GAMMA_STEPS:
         g = gamma * (1.0 + step)
         checks = [
-            certainly_negative(brl_matrix(cl, P, dP, g), brl_rounding(cl, P, dP))
-            for cl, P, dP in terms
+            certainly_negative(brl_matrix(cl, P, dP, g), brl_rounding(cl, P, dP) + eM)
+            for cl, P, dP, _, eM in terms
         ]
         worst = max(rel for _, rel in checks)
         if all(ok for ok, _ in checks):
@@ -297,15 +304,97 @@ def brl_gain(
     return np.inf, worst, min_p
 
 
+def gamma_k(k: int, eps: float = EPS) -> float:
+    """γ_k = k ε / (1 − k ε): relative error bound of a k-term inner product (Higham)."""
+    return k * eps / (1.0 - k * eps)
+
+
+def _product(*factors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The product of the matrices rounded to double, and a componentwise bound on its distance
+    from the exact product: it is formed in extended precision (np.longdouble), so the
+    cancellation in a similarity transform costs EPS_LD instead of EPS."""
+    out = np.asarray(factors[0], dtype=LD)
+    for f in factors[1:]:
+        out = out @ np.asarray(f, dtype=LD)
+    value = out.astype(float)
+    size = np.abs(np.asarray(factors[0], dtype=float))
+    for f in factors[1:]:
+        size = size @ np.abs(np.asarray(f, dtype=float))
+    inner = sum(np.shape(f)[0] for f in factors[1:])
+    return value, EPS * np.abs(value) + gamma_k(inner, EPS_LD) * size
+
+
 def _transformed(
-    cl: SS, P: np.ndarray, dP: np.ndarray | float, Ti: np.ndarray
-) -> tuple[SS, np.ndarray, np.ndarray | float]:
-    """Loop, P and ∂P in the coordinates x̃ = T̄ x (Ti = T̄⁻¹)."""
+    cl: SS,
+    storage: PiecewiseLinear,
+    Pn: list[np.ndarray],
+    factors: list[np.ndarray],
+    k: int,
+    s: float,
+    vertices: tuple[float, ...],
+    Ti: np.ndarray,
+) -> list[tuple[SS, np.ndarray, np.ndarray | float, np.ndarray, np.ndarray]]:
+    """Loop and storage (P, ∂P at each rate vertex) of case (k, s) in the coordinates
+    x̃ = T̄ x (Ti = T̄⁻¹), computed in floating point, with componentwise bounds on their
+    distance from the exact similarity (Ti⁻¹ A Ti, Ti⁻¹ B, C Ti) and congruence (Ti' P_j Ti =
+    W_j' Pn[j] W_j with W_j = F_j Ti ≈ I): per vertex (loop, P̃, ∂P̃, bound on |P̃ − exact|,
+    bound on |BRL matrix − exact BRL matrix| at any γ).
+
+    T ≈ Ti⁻¹ is refined by a Newton step in extended precision; with R = T Ti − I, the exact
+    Ti⁻¹ = (I + R)⁻¹ T, so Ti⁻¹ A Ti − fl(T A Ti) = (I + R)⁻¹ (T A Ti − fl(T A Ti) −
+    R fl(T A Ti)), and |(I + R)⁻¹| ≤ (I − |R|)⁻¹ (Neumann series; ‖R‖∞ must be < 1/2, else
+    the bounds are infinite and nothing is proved). The bounds are doubled because they are
+    themselves evaluated in floating point.
+    """
     A, B, C, D = cl
-    T = np.linalg.inv(Ti)
-    Pt = Ti.T @ P @ Ti
-    dPt = Ti.T @ dP @ Ti if np.ndim(dP) else dP
-    return (T @ A @ Ti, T @ B, C @ Ti, D), 0.5 * (Pt + Pt.T), dPt
+    n, nw = B.shape
+    m = n + nw + C.shape[0]
+    I_ld = np.eye(n, dtype=LD)
+    T = np.linalg.inv(Ti).astype(LD)
+    T = T + T @ (I_ld - np.asarray(Ti, dtype=LD) @ T)
+    aT, aTi = np.abs(T.astype(float)), np.abs(Ti)
+    R = np.abs((T @ np.asarray(Ti, dtype=LD) - I_ld).astype(float)) * (1.0 + 2 * EPS) + gamma_k(
+        n + 1, EPS_LD
+    ) * (aT @ aTi + np.eye(n))
+    r = float(R.sum(axis=1).max())
+    (At, eA), (Bt, eB), (Ct, dC) = _product(T, A, Ti), _product(T, B), _product(C, Ti)
+    # the storage's node values in these coordinates, W_j' Pn[j] W_j, and their error bounds
+    ends = range(k, k + 2) if len(Pn) > 1 else range(1)
+    Z, eZ = {}, {}
+    for j in ends:
+        W, eW = _product(factors[j], Ti)
+        Z[j], eZ[j] = _product(W.T, Pn[j], W)
+        aW, aP = np.abs(W), np.abs(Pn[j])
+        eZ[j] = eZ[j] + eW.T @ aP @ aW + aW.T @ aP @ eW + eW.T @ aP @ eW
+    # blending (exact at a node; s itself is rounded) and the slope (h, difference, v, /h)
+    eP = sum(eZ.values()) + (0.0 if s in (0.0, 1.0) else gamma_k(6) * sum(map(np.abs, Z.values())))
+    eP = np.maximum(eP, eP.T)  # P̃ is symmetrized below
+    dA = dB = None
+    if r < 0.5:
+
+        def neumann(X: np.ndarray) -> np.ndarray:  # bound on (I − |R|)⁻¹ X for X ≥ 0
+            return X + r / (1.0 - r) * X.max(axis=0, keepdims=True)
+
+        dA, dB = neumann(eA + R @ np.abs(At)), neumann(eB + R @ np.abs(Bt))
+    out = []
+    for v in vertices:
+        Pt, dPt = storage.at(Z, k, s, v)
+        Pt = 0.5 * (Pt + Pt.T)
+        if dA is None:
+            out.append(((At, Bt, Ct, D), Pt, dPt, np.full((n, n), np.inf), np.full((m, m), np.inf)))
+            continue
+        edP = 0.0
+        if np.ndim(dPt):
+            h = storage.nodes[k + 1] - storage.nodes[k]
+            edP = gamma_k(4) * np.abs(dPt) + (1.0 + gamma_k(4)) * abs(v) / h * (eZ[k] + eZ[k + 1])
+        K = eP @ np.abs(At) + np.abs(Pt) @ dA + eP @ dA
+        Kb = eP @ np.abs(Bt) + np.abs(Pt) @ dB + eP @ dB
+        E = np.zeros((m, m))
+        E[:n, :n] = K + K.T + edP
+        E[:n, n : n + nw], E[:n, n + nw :] = Kb, dC.T
+        E = np.triu(E) + np.triu(E, 1).T
+        out.append(((At, Bt, Ct, D), Pt, dPt, 2.0 * eP, 2.0 * E))
+    return out
 
 
 class BrlSdp:
@@ -347,9 +436,10 @@ class BrlSdp:
 
                 sdp.nsd(lmi, [self.gamma, self.t, *ends])
 
-    def storage(self, res: Solution) -> list[np.ndarray]:
-        """The node values of P in a solution (P_k = T_k' P̃_k T_k)."""
-        return [T.T @ np.asarray(res[p]) @ T for T, p in zip(self.factors, self.Pn, strict=True)]
+    def node_values(self, res: Solution) -> list[np.ndarray]:
+        """The node values P̃_k of P in a solution, each in its node's coordinates
+        (P_k = T_k' P̃_k T_k)."""
+        return [np.asarray(res[p]) for p in self.Pn]
 
     def minimize_gamma(self) -> Solution:
         """Minimize γ with every BRL matrix ≼ −margin·I."""

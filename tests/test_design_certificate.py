@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import numpy as np
 import pytest
 from maglev_lpv.design.certificate import (
@@ -90,3 +92,49 @@ def test_unstable_loop_is_refused(loop):
 def test_storage_nodes_must_be_grid_points(loop):
     with pytest.raises(ValueError, match="storage node"):
         certify([loop[0], loop[0]], np.array([0.0, 1.0]), 0.0, nodes=np.array([0.0, 0.5]))
+
+
+# two-state loops with a pole near −1e-4 next to one near −100 (Riccati factor condition number
+# about 1e5): their peak gain is at ω = 0, |D − C A⁻¹ B|, which `dc_gain` evaluates exactly
+STIFF = (
+    np.array([[630.1488534763063, -470.69900137260845], [850.932745419271, -635.6167931371625]]),
+    np.array([[1.0310601652090412], [-1.7383210989009736]]),
+    np.array([[-0.03926821095340596, 1.2143883468486907]]),
+    np.array([[1.1148997621906016]]),
+)
+STIFF_D = (
+    np.array([[11770.200567884864, 8812.802309657323], [-15856.116956177293, -11872.08521329442]]),
+    np.array([[1.203258954116498], [0.6370732356261833]]),
+    np.array([[0.5583399616951433, -3.772275156122734]]),
+    np.array([[0.2606297490669398]]),
+)
+
+
+def dc_gain(cl) -> Fraction:
+    """|D − C A⁻¹ B| of a two-state SISO loop, in exact rational arithmetic."""
+    (a, b), (c, d) = ([Fraction(x) for x in row] for row in cl[0])
+    b1, b2 = (Fraction(x) for x in cl[1][:, 0])
+    c1, c2 = (Fraction(x) for x in cl[2][0])
+    det = a * d - b * c
+    x1, x2 = (d * b1 - b * b2) / det, (a * b2 - c * b1) / det
+    return abs(Fraction(cl[3][0, 0]) - c1 * x1 - c2 * x2)
+
+
+def test_certificate_of_a_stiff_loop_is_not_below_its_exact_norm():
+    # the proof was about the loop rounded into the Riccati coordinates: it returned
+    # 40008521.6 for this norm of 40008556.0 (caught only by the frozen-norm cross-check)
+    gamma = certify([STIFF], np.array([0.0]), 0.0).gamma
+    assert dc_gain(STIFF) <= Fraction(gamma) <= (1 + Fraction(1, 10**6)) * dc_gain(STIFF)
+
+
+def test_storage_of_the_rounded_transformed_loop_proves_no_bound_below_the_norm():
+    # storage in the Riccati coordinates F x: the stabilizing bounded-real solution of the loop
+    # as rounded into them, at 1e-10 above its norm (7898223.3, 8.4e-7 below the true norm)
+    F = np.array([[14.449896624569968, 10.726345067561756], [0.0, 9.526873488236503e-05]])
+    Xt = np.array(
+        [[1.863242204382436, 0.0006816988717275422], [0.0006816988717275422, 1.2000053282252348]]
+    )
+    storage = PiecewiseLinear(np.array([0.0]))
+    gamma = brl_gain([STIFF_D], storage.cases(np.array([0.0])), storage, (0.0,), [Xt], [F])[0]
+    # still a proof (it is within 1e-7 of the norm), but no longer a wrong one
+    assert np.isfinite(gamma) and Fraction(gamma) >= dc_gain(STIFF_D)
