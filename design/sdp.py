@@ -215,9 +215,23 @@ class AffineSdp:
         upper: dict[Var, float] | None = None,
     ) -> Solution:
         """Minimize Σ cost[v]·v over the scalars in `cost`, the scalars in `fixed` held at their
-        values and those in `upper` kept ≤ their bounds."""
-        fixed = fixed or {}
-        key = (tuple(fixed), tuple((upper or {}).items()))
+        values and those in `upper` kept ≤ their bounds (only scalars: a matrix variable here
+        would be read as its first entry)."""
+        fixed, upper = fixed or {}, upper or {}
+        for name, given in (("cost", cost), ("fixed", fixed), ("upper", upper)):
+            for v in given:
+                if not v.scalar:
+                    raise ValueError(
+                        f"AffineSdp.solve: {name} takes scalar variables only, got a "
+                        f"{v.shape[0]}×{v.shape[1]} matrix variable"
+                    )
+        for v, value in fixed.items():
+            if v in upper and not value <= upper[v]:
+                raise ValueError(
+                    f"AffineSdp.solve: fixed value {value} is above the scalar's upper bound "
+                    f"{upper[v]}: must be <= it"
+                )
+        key = (tuple(fixed), tuple(upper.items()))
         if key not in self._compiled:
             self._compiled[key] = self._compile(*key)
         prob, x, values, c, free_idx, fixed_idx = self._compiled[key]
