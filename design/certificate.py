@@ -36,6 +36,9 @@ BRL_SLACKS = (0.01, 0.03, 0.1, 0.3, 1.0)
 # which every matrix passes `certainly_negative` gives the certificate
 GAMMA_STEPS = (1e-9, 1e-7, 1e-5, 1e-4, 1e-3, 1e-2, 0.03, 0.1, 0.3, 1.0)
 EPS = np.finfo(float).eps
+# relative accuracy of hinf_norm, against which a proved bound is cross-checked (measured:
+# python-control's linfnorm over- and underestimates stiff loops by up to 1.8e-5)
+FROZEN_NORM_ACCURACY = 1e-4
 LD = np.longdouble  # extended precision where numpy has it (else double: bounds stay valid)
 EPS_LD = float(np.finfo(LD).eps)
 
@@ -154,7 +157,9 @@ def certify(
             f"(must be > 0), largest relative BRL eigenvalue {worst:.3g} (must be < 0 beyond "
             "rounding)"
         )
-    if gain < (1.0 - 1e-9) * frozen:
+    # hinf_norm (python-control's linfnorm) is itself off by up to 2e-5 relative on stiff
+    # loops; a proved bound further below it than that means something is wrong
+    if gain < (1.0 - FROZEN_NORM_ACCURACY) * frozen:
         raise SynthesisError(
             f"certificate inconsistent: bound {gain:.6g} below the largest frozen H∞ norm "
             f"{frozen:.6g} of its own loops"
@@ -181,8 +186,11 @@ def congruence(factors: list[np.ndarray], k: int, s: float) -> np.ndarray:
 def riccati_factor(cl: SS, gamma: float) -> np.ndarray:
     """T with T'T = X, the stabilizing solution of the bounded-real Riccati equation of the
     loop at γ (A'X + XA + C'C/γ + (XB + C'D/γ)(γI − D'D/γ)⁻¹(B'X + D'C/γ) = 0); the identity
-    if there is none (γ not above the loop's H∞ norm, or X not positive definite)."""
+    if there is none (γ not above the loop's H∞ norm, or X not positive definite) or γ is not
+    a positive finite number (a loop of norm 0)."""
     A, B, C, D = cl
+    if not (np.isfinite(gamma) and gamma > 0):
+        return np.eye(A.shape[0])
     try:
         X = scipy.linalg.solve_continuous_are(
             A,
@@ -454,7 +462,12 @@ class BrlSdp:
             return self.sdp.solve(cost, fixed, upper={self.t: 1.0})
         except InfeasibleSdp as exc:
             raise SynthesisError(
-                f"certificate SDP status {exc.status!r} (Clarabel {exc.raw_status}): no storage "
-                "function proves a bound; the closed loop may be unstable for some admissible "
-                "ρ(t)"
+                f"certificate SDP status {exc.status!r} (Clarabel {exc.raw_status}): "
+                + (
+                    "no storage function proves a bound; the closed loop may be unstable for "
+                    "some admissible ρ(t)"
+                    if exc.infeasible
+                    else "numerical failure of the solver, not a statement about the loop; "
+                    "rescale the loops or change the grid"
+                )
             ) from exc

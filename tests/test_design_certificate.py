@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from fractions import Fraction
 
 import numpy as np
@@ -138,3 +139,11 @@ def test_storage_of_the_rounded_transformed_loop_proves_no_bound_below_the_norm(
     gamma = brl_gain([STIFF_D], storage.cases(np.array([0.0])), storage, (0.0,), [Xt], [F])[0]
     # still a proof (it is within 1e-7 of the norm), but no longer a wrong one
     assert np.isfinite(gamma) and Fraction(gamma) >= dc_gain(STIFF_D)
+
+
+def test_riccati_factor_of_a_loop_of_norm_zero_is_the_identity_without_warnings(loop):
+    A, B, C, D = loop[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        T = riccati_factor((A, B, 0 * C, 0 * D), 0.0)
+    np.testing.assert_array_equal(T, np.eye(A.shape[0]))
