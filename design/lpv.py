@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import SynthesisError
-from .analysis import margins
+from .analysis import loop_margins
 from .artifacts import ControllerTable
 from .certificate import Certificate, certify
 from .genplant import GenPlant, Scaling, generalized_plant
@@ -245,8 +245,8 @@ def certify_design(
 
 
 def lpv_margins(plant: MagLevPlant, table: ControllerTable, rho: np.ndarray) -> dict:
-    """Margins of L(ρ) = P·K(ρ) at each ρ [rad] (design.analysis.margins)."""
-    ms = [margins(plant, table.at(r)) for r in rho]
+    """Margins of L(ρ) = P·K(ρ) at each ρ [rad] (design.analysis.loop_margins, one sweep)."""
+    ms = loop_margins(plant, [table.at(r) for r in rho])
     return {
         "pm_deg": np.array([m["pm_deg"] for m in ms]),
         "gm_db": np.array([m["gm_db"] for m in ms]),
