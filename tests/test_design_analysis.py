@@ -9,6 +9,7 @@ from maglev_lpv.design.analysis import (
     MARGIN_GRID,
     four_block,
     freqresp,
+    loop_margins,
     loop_shapes,
     margins,
 )
@@ -117,3 +118,19 @@ def test_margins_without_phase_crossing():
     assert m["gm_db_lower"] == -math.inf
     assert m["pm_deg"] == pytest.approx(math.degrees(math.asin((p - z) / (p + z))), abs=1e-7)
     assert m["stable"]
+
+
+def test_loop_margins_of_many_controllers_are_those_of_each(designs):
+    """One batched sweep for several controllers (of one order) gives each one's margins; a
+    static gain (order 0) too."""
+    Ks = [designs["pointing"].K, designs["slewing"].K, designs["pointing"].K]
+    batch = loop_margins(NOMINAL_PLANT, Ks)
+    for K, m in zip(Ks, batch, strict=True):
+        one = margins(NOMINAL_PLANT, K)
+        assert m == {k: one[k] for k in m}
+    # K = 1/2: L = −1/(2ω²) crosses |L| = 1 at ω = √½ with ∠L = −180° (PM 0), Im L ≡ 0
+    gain = (np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[0.5]]))
+    (static,) = loop_margins(MagLevPlant(J=1.0), [gain])
+    assert static["w180_rad_s"] == []
+    assert static["wc_all_rad_s"] == [pytest.approx(math.sqrt(0.5), rel=1e-12)]
+    assert static["pm_deg"] == pytest.approx(0.0, abs=1e-9)
