@@ -7,14 +7,18 @@ plot_gamma_grid:   frozen-grid γ, LMI vs slycot
 margins_vs_rho:    GM and PM of an LPV controller vs the pointing error (paper Fig. 5)
 plot_gamma_lpv:    frozen γ over ρ vs the LPV γ and its certificate
 plot_schedule:     scheduled weight parameters vs ρ, normalized and literal interpolation
+render:            draw a list of such figures, in two processes where fork is available
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import multiprocessing
+import threading
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -48,6 +52,13 @@ def _style(ax: plt.Axes) -> None:
     ax.grid(True, which="minor", linestyle=":", color="0.8", linewidth=0.5)
 
 
+def _subplots(nrows: int, ncols: int, figsize: tuple[float, float]) -> tuple[plt.Figure, Any]:
+    """A figure of nrows × ncols axes, figsize [in], at the DPI it is saved with: tight_layout
+    then measures the texts at that resolution and savefig draws them from the same caches
+    (at the default 100 dpi every text was laid out twice)."""
+    return plt.subplots(nrows, ncols, figsize=figsize, dpi=DPI)
+
+
 def _save(fig: plt.Figure, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -59,7 +70,7 @@ def _save(fig: plt.Figure, path: Path) -> Path:
 
 def plot_weights(weights: ScheduledWeights, path: Path, w: np.ndarray = WEIGHT_FREQ) -> Path:
     """|W_e⁻¹| and |W_u⁻¹ R_eu⁻¹| [dB] at ρ_p (pointing) and ρ_a (slewing)."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig, axes = _subplots(1, 2, (10, 4))
     points = (("pointing (ρ_p)", weights.pointing), ("slewing (ρ_a)", weights.slewing))
     for (label, p), color in zip(points, BOUND_COLORS, strict=False):
         axes[0].semilogx(w, _db(1.0 / p.We(w)), color=color, lw=1.5, label=label)
@@ -94,7 +105,7 @@ def plot_loop_shapes(
     if bounds is None:
         distinct = list(dict.fromkeys(point for _, _, point in curves))
         bounds = [(f"bound {i + 1}", p, 1.0) for i, p in enumerate(distinct)]
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7.5))
+    fig, axes = _subplots(2, 2, (10, 7.5))
     for (label, K, _point), color in zip(curves, CURVE_COLORS, strict=False):
         resp = four_block(plant, K, w)
         for ax, key in zip(axes.flat, BLOCKS, strict=True):
@@ -116,7 +127,7 @@ def plot_margins(margins: dict[str, dict], path: Path) -> Path:
     """GM (upper and lower) and PM of named controllers (design.analysis.margins dicts)."""
     names = list(margins)
     x = np.arange(len(names))
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig, axes = _subplots(1, 2, (10, 4))
     for key, marker, label in (
         ("gm_db_upper", "^", "upper GM"),
         ("gm_db_lower", "v", "lower GM"),
@@ -152,7 +163,7 @@ def plot_gamma_grid(
 ) -> Path:
     """Frozen-grid γ of the LMI synthesis and the slycot reference vs ρ [deg], and their ratio."""
     rho, g, ref = (np.asarray(x, dtype=float) for x in (rho_deg, gamma_lmi, gamma_ref))
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig, axes = _subplots(1, 2, (10, 4))
     axes[0].plot(rho, ref, "o", mfc="none", color=BOUND_COLORS[1], label="slycot hinfsyn")
     axes[0].plot(rho, g, "x", color=CURVE_COLORS[2], label="LMI (cvxpy + Clarabel)")
     axes[0].set_ylabel("γ [-]")
@@ -178,7 +189,7 @@ def margins_vs_rho(
     gm = np.asarray(gm, dtype=float).reshape(rho.size, -1)
     gm = np.where(np.isfinite(gm), gm, np.nan)
     ms = 6 if rho.size <= 50 else 3
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig, axes = _subplots(1, 2, (10, 4))
     for col in gm.T:
         axes[0].plot(rho, col, "x", ms=ms, color=CURVE_COLORS[2])
     axes[1].plot(rho, pm, "x", ms=ms, color=CURVE_COLORS[2], label="frozen-ρ margin")
@@ -198,9 +209,14 @@ def margins_vs_rho(
     return _save(fig, path)
 
 
-def _param(weights: ScheduledWeights, key: str | None, rho: float) -> float:
-    """Weight parameter `key` at ρ [rad] (SI), or the blend factor σ(ρ) for key None."""
-    return weights.blend(rho) if key is None else getattr(weights.at(rho), key)
+def _params(weights: ScheduledWeights, key: str | None, rho: np.ndarray) -> np.ndarray:
+    """Weight parameter `key` at each ρ [rad] (SI), as ScheduledWeights.at blends it, or the
+    blend factor σ(ρ) for key None."""
+    sigma = np.array([weights.blend(r) for r in rho])
+    if key is None:
+        return sigma
+    p, a = getattr(weights.pointing, key), getattr(weights.slewing, key)
+    return p + sigma * (a - p)
 
 
 def plot_schedule(weights: ScheduledWeights, path: Path, grid_points: int = 20) -> Path:
@@ -214,19 +230,12 @@ def plot_schedule(weights: ScheduledWeights, path: Path, grid_points: int = 20) 
         ("$ω_B$", "wB", "$ω_B$ [rad/s]"),
         ("$A = ε$", "A", "A = ε [-]"),
     )
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7))
+    fig, axes = _subplots(2, 2, (10, 7))
     for ax, (title, key, ylabel) in zip(axes.flat, panels, strict=True):
         for sw, ls, color in zip(variants, ("-", "--"), CURVE_COLORS[1:3], strict=True):
             label = f"{sw.interpolation} (k = {sw.steepness:g}/rad)"
-            ax.plot(
-                np.degrees(rho),
-                [_param(sw, key, r) for r in rho],
-                ls,
-                color=color,
-                lw=1.5,
-                label=label,
-            )
-            ax.plot(np.degrees(grid), [_param(sw, key, r) for r in grid], ".", color=color, ms=5)
+            ax.plot(np.degrees(rho), _params(sw, key, rho), ls, color=color, lw=1.5, label=label)
+            ax.plot(np.degrees(grid), _params(sw, key, grid), ".", color=color, ms=5)
         ends = (
             (0.0, 1.0)
             if key is None
@@ -262,7 +271,7 @@ def plot_gamma_lpv(
     path: Path,
 ) -> Path:
     """γ over ρ: frozen LTI optima (lower bound), frozen norms with the LPV table, LPV γ."""
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = _subplots(1, 1, (7, 4))
     ax.plot(rho_deg, frozen_opt, "o", mfc="none", color=BOUND_COLORS[1], label="frozen LTI optimum")
     ax.plot(dense_rho_deg, dense_norm, "-", color=CURVE_COLORS[2], label="frozen ‖F_l(G,K_LPV)‖∞")
     ax.axhline(gamma_lpv, color=CURVE_COLORS[4], ls="--", label=f"LPV γ = {gamma_lpv:.3f}")
@@ -277,3 +286,60 @@ def plot_gamma_lpv(
     ax.legend(fontsize=8)
     _style(ax)
     return _save(fig, path)
+
+
+Job = Callable[[], Path]  # one figure: draws, saves and returns its PNG path
+
+
+def _draw_next(jobs: Sequence[Job], counter: Any) -> dict[int, Path]:
+    """Draw the jobs whose index the shared counter hands out next, until none is left."""
+    done = {}
+    while True:
+        with counter.get_lock():
+            k = counter.value
+            counter.value += 1
+        if k >= len(jobs):
+            return done
+        done[k] = jobs[k]()
+
+
+def _child(jobs: Sequence[Job], counter: Any, conn: Any) -> None:
+    """Forked helper of render: its share of the jobs, the paths (or the exception) sent back."""
+    try:
+        conn.send(_draw_next(jobs, counter))
+    except BaseException as exc:  # noqa: BLE001  (re-raised in the parent)
+        conn.send(exc)
+    finally:
+        conn.close()
+
+
+def render(jobs: Sequence[Job]) -> list[Path]:
+    """Draw the independent figure `jobs`; their paths in the order of `jobs`.
+
+    Matplotlib keeps one core busy per figure: with fork available and no other thread running
+    (forking a threaded process may deadlock the child), a forked child and this process each
+    take the next job in list order until none is left (put the slow ones first); otherwise
+    this process draws them one after the other.
+    """
+    if (
+        len(jobs) < 2
+        or "fork" not in multiprocessing.get_all_start_methods()
+        or threading.active_count() > 1
+    ):
+        return [job() for job in jobs]
+    ctx = multiprocessing.get_context("fork")
+    counter = ctx.Value("i", 0)
+    receive, send = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_child, args=(jobs, counter, send), daemon=True)
+    child.start()
+    send.close()
+    try:
+        done = _draw_next(jobs, counter)
+        theirs = receive.recv()
+    finally:
+        receive.close()
+        child.join()
+    if isinstance(theirs, BaseException):
+        raise theirs
+    done.update(theirs)
+    return [done[k] for k in range(len(jobs))]

@@ -17,6 +17,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import control as ct
@@ -115,12 +116,19 @@ class Design:
 
     def figures(self, folder: Path) -> list[Path]:
         """The design figures (PNG) in `folder`."""
+        return figures.render(self.figure_jobs(folder))
+
+    def figure_jobs(self, folder: Path) -> list[figures.Job]:
+        """One job per design figure in `folder` (figures.render draws them)."""
         w, lti, folder = self.weights, self.lti, Path(folder)
         lti_loops = [(n, r.design.K, r.point) for n, r in lti.items()]
-        paths = [
-            figures.plot_weights(w, folder / "weights.png"),
-            figures.plot_schedule(w, folder / "weight_schedule.png", self.settings.grid_points),
-            figures.plot_loop_shapes(
+        jobs = [
+            partial(figures.plot_weights, w, folder / "weights.png"),
+            partial(
+                figures.plot_schedule, w, folder / "weight_schedule.png", self.settings.grid_points
+            ),
+            partial(
+                figures.plot_loop_shapes,
                 lti_loops,
                 folder / "loop_shapes_hinf.png",
                 bounds=[
@@ -128,10 +136,13 @@ class Design:
                     for n, r in lti.items()
                 ],
             ),
-            figures.plot_margins(
-                {n: r.margins for n, r in lti.items()}, folder / "margins_hinf.png"
+            partial(
+                figures.plot_margins,
+                {n: r.margins for n, r in lti.items()},
+                folder / "margins_hinf.png",
             ),
-            figures.plot_gamma_grid(
+            partial(
+                figures.plot_gamma_grid,
                 [row["rho_deg"] for row in self.frozen_grid],
                 [row["gamma_lmi"] for row in self.frozen_grid],
                 [row["gamma_slycot"] for row in self.frozen_grid],
@@ -139,22 +150,33 @@ class Design:
             ),
         ]
         if self.lpv is not None:
-            paths += lpv_figures(self.lpv, w, folder)
-        return paths
+            jobs += lpv_figure_jobs(self.lpv, w, folder)
+        # the 2×2 log-axes loop shapes take 3–5× as long as any other figure: first, so that
+        # render's two processes finish together
+        return sorted(jobs, key=lambda job: job.func is not figures.plot_loop_shapes)
 
 
 def lpv_figures(lpv: CertifiedLpv, weights: ScheduledWeights, folder: Path) -> list[Path]:
     """Margins over ρ, loop shapes at three ρ and γ over ρ of the certified LPV controller."""
+    return figures.render(lpv_figure_jobs(lpv, weights, folder))
+
+
+def lpv_figure_jobs(
+    lpv: CertifiedLpv, weights: ScheduledWeights, folder: Path
+) -> list[figures.Job]:
+    """The jobs of lpv_figures (figures.render draws them)."""
     d, dense, deg = lpv.design, lpv.dense, np.degrees
     pick = [weights.rho_p, 0.5 * np.pi, weights.rho_a]
     return [
-        figures.margins_vs_rho(
+        partial(
+            figures.margins_vs_rho,
             deg(dense.rho),
             dense.margins["pm_deg"],
             np.c_[dense.margins["gm_db_upper"], dense.margins["gm_db_lower"]],
             folder / "lpv_margins.png",
         ),
-        figures.plot_loop_shapes(
+        partial(
+            figures.plot_loop_shapes,
             [(f"LPV ρ = {deg(r):.3g}°", d.table.at(r), weights.at(r)) for r in pick],
             folder / "lpv_loop_shapes.png",
             bounds=[
@@ -162,7 +184,8 @@ def lpv_figures(lpv: CertifiedLpv, weights: ScheduledWeights, folder: Path) -> l
                 for r in (weights.rho_p, weights.rho_a)
             ],
         ),
-        figures.plot_gamma_lpv(
+        partial(
+            figures.plot_gamma_lpv,
             deg(d.rho_grid),
             d.frozen_gamma,
             deg(dense.rho),

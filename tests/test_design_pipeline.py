@@ -1,11 +1,14 @@
 """run_design and Design.write: controller files in the schema, summary.json keys, figures."""
 
 import dataclasses
+import functools
 import json
+import os
 
 import control as ct
 import numpy as np
 import pytest
+from maglev_lpv.design import figures
 from maglev_lpv.design.analysis import feedback_poles
 from maglev_lpv.design.artifacts import SCHEMA, read_controller
 from maglev_lpv.design.pipeline import run_design
@@ -123,3 +126,27 @@ def test_design_object_without_lpv(design_run):
 def test_bad_arguments_rejected(kwargs, field):
     with pytest.raises(ParameterError, match=field):
         maglev_lpv.design(**kwargs)
+
+
+def _write_pid(path):
+    """A figure job stand-in: writes the drawing process's id."""
+    path.write_text(str(os.getpid()))
+    return path
+
+
+def _fail():
+    raise ValueError("job failed")
+
+
+def test_render_keeps_the_order_of_the_jobs(tmp_path):
+    jobs = [functools.partial(_write_pid, tmp_path / f"{i}.txt") for i in range(7)]
+    assert figures.render(jobs) == [tmp_path / f"{i}.txt" for i in range(7)]
+    assert all(p.read_text().isdigit() for p in tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("where", [0, 1, 2])
+def test_render_raises_the_error_of_a_job(tmp_path, where):
+    jobs = [functools.partial(_write_pid, tmp_path / f"{i}.txt") for i in range(3)]
+    jobs[where] = _fail
+    with pytest.raises(ValueError, match="job failed"):
+        figures.render(jobs)
