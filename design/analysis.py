@@ -140,18 +140,23 @@ class SisoStack:
     def size(self) -> int:
         return self.D.shape[0]
 
-    def sweep(self, w: np.ndarray) -> np.ndarray:
-        """K_i(jω) [N·m/rad] of every controller at every ω [rad/s], shape (m, len(w))."""
+    def sweep(self, w: np.ndarray, chunk: int = 32) -> np.ndarray:
+        """K_i(jω) [N·m/rad] of every controller at every ω [rad/s], shape (m, len(w)); `chunk`
+        controllers at a time (400 at once: the temporaries alone took 0.2 s to page in)."""
         s = 1j * np.asarray(w, dtype=float)
-        T, b, c = self.T[:, None], self.b[:, None], self.c[:, None]
         n = self.b.shape[-1]
-        x: list[np.ndarray] = [np.empty(0)] * n
-        for i in reversed(range(n)):
-            acc = b[..., i]
-            for j in range(i + 1, n):
-                acc = acc + T[..., i, j] * x[j]
-            x[i] = acc / (s - T[..., i, i])
-        return self.D[:, :, 0] + sum((c[..., i] * x[i] for i in range(n)), np.zeros(s.shape))
+        out = np.empty((self.size, s.size), dtype=complex)
+        for start in range(0, self.size, chunk):
+            rows = slice(start, start + chunk)
+            T, b, c = self.T[rows, None], self.b[rows, None], self.c[rows, None]
+            x: list[np.ndarray] = [np.empty(0)] * n
+            for i in reversed(range(n)):
+                acc = b[..., i]
+                for j in range(i + 1, n):
+                    acc = acc + T[..., i, j] * x[j]
+                x[i] = acc / (s - T[..., i, i])
+            out[rows] = self.D[rows, :, 0] + sum((c[..., i] * x[i] for i in range(n)), 0.0)
+        return out
 
     def at(self, w: np.ndarray, index: np.ndarray) -> np.ndarray:
         """K_index[k](jω_k) [N·m/rad] for the equally long arrays w [rad/s] and index."""
