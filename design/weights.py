@@ -13,7 +13,7 @@ The default "normalized" variant rescales the tanh so that p(ρ_p) = p_p and p(�
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, fields, replace
 from typing import Literal
 
 import numpy as np
@@ -82,7 +82,7 @@ class DesignPoint:
 
     def to_dict(self) -> dict[str, float]:
         """Field values (SI units)."""
-        return asdict(self)
+        return {f.name: getattr(self, f.name) for f in fields(self)}  # asdict: 5× slower
 
 
 def pointing_point(h: float = DEFAULT_H, tau_max: float = NOMINAL_PLANT.tau_max) -> DesignPoint:
