@@ -17,8 +17,10 @@ Stages: "plants" (generalized plants and scaling), "frozen" (frozen LTI optima, 
 from __future__ import annotations
 
 import functools
+import tempfile
 import time
 from collections import defaultdict
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -240,7 +242,8 @@ def paper_design_split(
 
 def run_design_split(repeats: int) -> dict[str, Any]:
     """The whole `run_design` with the paper's settings, instrumented: its step times
-    (Design.times, the LPV steps from LpvDesign.times), the layer totals, and the ratios of the
+    (Design.times, the LPV steps from LpvDesign.times), Design.write (controllers, summary and
+    figures; step "write"), the layer totals, and the ratios of the
     total to Clarabel's own solve time and of cvxpy's canonicalization to it, both measured in
     the same run (the solver is the floor that no compilation work removes)."""
     from maglev_lpv.design.pipeline import run_design
@@ -252,6 +255,8 @@ def run_design_split(repeats: int) -> dict[str, Any]:
         with Instrument() as ins:
             dt, d = timed(run_design)
         steps["run_design"].add(dt)
+        with tempfile.TemporaryDirectory(prefix="maglev_bench_write_") as tmp:
+            steps["write"].add(timed(functools.partial(d.write, Path(tmp)))[0])
         for key, value in d.times.items():
             steps[key].add(value)
         for key, value in d.lpv.design.times.items():
