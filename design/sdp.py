@@ -12,6 +12,7 @@ The same numpy functions verify the solution afterwards, so what is checked is w
 
 from __future__ import annotations
 
+import functools
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -95,17 +96,21 @@ class Var:
         M[np.triu_indices(r)] = v
         return M + np.triu(M, 1).T
 
-    def units(self) -> list[np.ndarray | float]:
-        """The block's value for each of its coordinates set to 1 (the others 0)."""
-        out = []
-        for j in range(self.size):
-            e = np.zeros(self.offset + self.size)
-            e[self.offset + j] = 1.0
-            out.append(self.unpack(e))
-        return out
+    def units(self) -> np.ndarray:
+        """The block's value for each of its coordinates set to 1 (the others 0), stacked."""
+        return _units(self.shape, self.symmetric, self.scalar)
 
     def zero(self) -> np.ndarray | float:
         return 0.0 if self.scalar else np.zeros(self.shape)
+
+
+@functools.cache
+def _units(shape: tuple[int, int], symmetric: bool, scalar: bool) -> np.ndarray:
+    """Var.units of a block of this kind (they do not depend on its offset); read-only."""
+    v = Var(0, shape, symmetric, scalar)
+    out = np.array([v.unpack(e) for e in np.eye(v.size)])
+    out.setflags(write=False)
+    return out
 
 
 @dataclass
@@ -167,8 +172,7 @@ class AffineSdp:
         stacks, row = [], 1
         for a, size in zip(args, sizes, strict=True):
             stack = np.zeros((count, *(() if a.scalar else a.shape)))
-            for j, unit in enumerate(a.units()):
-                stack[row + j] = unit
+            stack[row : row + size] = a.units()
             stacks.append(stack)
             row += size
         out = np.asarray(fn(*stacks), dtype=float)
