@@ -70,8 +70,9 @@ def test_the_sensor_model_is_the_same_in_c(sims, controller: str) -> None:
     reason="with the paper's design (stiff controllers of order 4 to 10, poles from -4e-5 to "
     "-1e3 1/s, a new ZOH of the LPV table every step) the two kinds' round-off differences grow "
     "in the loop: measured at 600 s on the 1.6× opposing ramp, native vs pythonfmu deviates by "
-    "3.4e-8 (LPV), 2.7e-8 (pointing), 1.6e-8 (switching) and 2.2e-9 (slewing) of the signals' "
-    "range; per step the two ZOHs agree to 1.9e-12 (LPV) and 2.1e-14 (pointing), while both are "
+    "2.1e-8 (LPV; 3.4e-8 with the previous SDP formulation's controllers, which gave 2.7e-8 "
+    "pointing, 1.6e-8 switching, 2.2e-9 slewing) of the signals' range; per step the two ZOHs "
+    "agree to 1.9e-12 (LPV) and 2.1e-14 (pointing), while both are "
     "up to 8e-12 and 4e-13 from scipy's more accurate expm "
     "(test_the_c_zoh_is_the_runtimes_on_every_table_entry). Bitwise-equal results would need "
     "numpy's BLAS summation order in C. Not loosened.",
