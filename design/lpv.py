@@ -40,7 +40,7 @@ SS = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 #   grid table     1.809, 1.704, 1.457, 36.38° / 12.83 dB
 #   361 formula    1.809, 1.822, 1.592, 35.22° / 11.80 dB (PM dip between grid points at 176°)
 #   basis {1, r, r², r³, r⁴}, grid: 1.180, 1.692 (> 1.05 γ = 1.300: refused), 1.233,
-#     41.24° / 13.79 dB, but in the time domain worse (τ_d opposing, 1.6×: overshoot 20 % vs 12 %)
+#     41.24° / 13.79 dB, but in the time domain worse (τ_d opposing, 1.6×: overshoot 21 % vs 12 %)
 #   the same, 361 formula: frozen loops are unstable between 4.75° and 33.2° (pole +9.9 1/s)
 # X_const: γ 3.76 (certificate 1.64), PM 39.99°, misses the 0.1° pointing band. At ν = 1°/s
 # 'both' fails its checks: use 'X_const' there.

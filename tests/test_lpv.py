@@ -153,7 +153,7 @@ def test_gain_margin_on_dense_grid(design, dense):
     reason="target PM >= 40° not reached with the paper's weights and storage basis: min PM "
     "36.38° (grid table; 35.22° with the 361-entry formula table, 39.99° with X constant at "
     "γ 3.76). The basis {1, r, r², r³, r⁴} reaches 41.24° but its certificate (1.692) exceeds "
-    "1.05 γ = 1.300 and it loses in the time domain (1.6×, τ_d opposing: overshoot 20 % vs "
+    "1.05 γ = 1.300 and it loses in the time domain (1.6×, τ_d opposing: overshoot 21 % vs "
     "12 %); every frozen LTI optimum has PM ≥ 44.7°, the paper's LPVTools design 44.03°. "
     "Not loosened.",
 )
