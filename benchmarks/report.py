@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from benchmarks.synthesis import LAYERS
+
 Row = tuple[str, str, str, str, str, str]
 
 
@@ -94,17 +96,11 @@ def rows(res: dict[str, Any]) -> list[Row]:
             )
         )
         split = pd["split_s"]
-        for stage in ("plants", "frozen", "synthesis", "table", "certificate"):
+        for stage in dict.fromkeys(key.split("/")[0] for key in split):
             tot = split.get(f"{stage}/total", 0.0)
             parts = ", ".join(
                 f"{layer} {split.get(f'{stage}/{layer}', 0.0):.2f}"
-                for layer in (
-                    "build_and_other",
-                    "canonicalization",
-                    "clarabel",
-                    "unpack",
-                    "verification",
-                )
+                for layer in ("build_and_other", *LAYERS)
             )
             out.append(("  stage " + stage, "wall [s]; split [s]", f"{tot:.2f} s", parts, "", ""))
         lt = pd["layer_totals_s"]
