@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -62,6 +63,18 @@ class Basis:
         r = rho / self.rho_scale
         return np.array([p * r ** (p - 1) / self.rho_scale if p > 0 else 0.0 for p in self.powers])
 
+    def combine(
+        self, coeffs: Sequence[np.ndarray], rho: float, v: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray | float]:
+        """(V(ρ), ∂V(ρ, ρ̇ = v)) of the storage Σ f_k(ρ) V_k with coefficients `coeffs` (a
+        single coefficient: a constant storage), v [rad/s]."""
+        if len(coeffs) == 1:
+            return coeffs[0], 0.0
+        f, df = self.f(rho), self.df(rho)
+        return sum(fk * V for fk, V in zip(f, coeffs, strict=True)), sum(
+            dk * v * V for dk, V in zip(df, coeffs, strict=True)
+        )
+
     def describe(self) -> str:
         """Human-readable basis, e.g. '{1, r^2, r^4}, r = rho/3.1416'."""
         terms = ", ".join("1" if p == 0 else f"r^{p}" for p in self.powers)
@@ -93,10 +106,7 @@ class LmiSolution:
 
     def storage(self, rho: float) -> tuple[np.ndarray, np.ndarray]:
         """X(ρ), Y(ρ)."""
-        f = self.basis.f(rho)
-        return sum(fk * Xk for fk, Xk in zip(f, self.X, strict=True)), sum(
-            fk * Yk for fk, Yk in zip(f, self.Y, strict=True)
-        )
+        return self.basis.combine(self.X, rho)[0], self.basis.combine(self.Y, rho)[0]
 
     def hats(self, rho: float) -> tuple[np.ndarray, ...]:
         """Â, B̂, Ĉ, D̂ at ρ: linear interpolation between grid points (clipped)."""
@@ -209,7 +219,7 @@ class SynthesisSdp:
             for _ in self.rho
         ]
         nx, I_n = len(self.Xk), np.eye(n)
-        storage = self._storage
+        storage = basis.combine
         for i, (g, r) in enumerate(zip(plants, self.rho, strict=True)):
             for v in (-nu, nu) if nu > 0 else (0.0,):
 
@@ -232,26 +242,16 @@ class SynthesisSdp:
         self.build_s = time.perf_counter() - t0
         self._unreported_build_s = self.build_s  # counted in the first solve's solve_time
 
-    def _storage(
-        self, coeffs: tuple[np.ndarray, ...], r: float, v: float = 0.0
-    ) -> tuple[np.ndarray, np.ndarray | float]:
-        """(Σ f_k(r) V_k, Σ ∂f_k(r)·v V_k) of storage coefficients (one coefficient: constant)."""
-        if len(coeffs) == 1:
-            return coeffs[0], 0.0
-        f, df = self.basis.f(r), self.basis.df(r)
-        return sum(fk * V for fk, V in zip(f, coeffs, strict=True)), sum(
-            dk * v * V for dk, V in zip(df, coeffs, strict=True)
-        )
-
     def minimize_gamma(self) -> LmiSolution:
         """Minimize γ (coupling margin at least `margin`)."""
-        return self._solve({self.gamma: 1.0}, {self.t: self.margin}, None)
+        return self._solve({self.gamma: 1.0}, {self.t: self.margin})
 
     def maximize_coupling(self, gamma: float) -> LmiSolution:
         """At γ, maximize the coupling margin t ≤ 1 (the back-off step)."""
-        return self._solve({self.t: -1.0}, {self.gamma: gamma}, gamma)
+        return self._solve({self.t: -1.0}, {self.gamma: gamma})
 
-    def _solve(self, cost: dict, fixed: dict, gamma_fixed: float | None) -> LmiSolution:
+    def _solve(self, cost: dict, fixed: dict) -> LmiSolution:
+        gamma_fixed = fixed.get(self.gamma)
         t0 = time.perf_counter()
         try:
             res = self.sdp.solve(cost, fixed, upper={self.t: 1.0})
@@ -338,11 +338,9 @@ def check_lmis(sol: LmiSolution, plants: list[GenPlant], nu: float, tol: float =
     rate_vertices = (-nu, nu) if nu > 0 else (0.0,)
     for i, (g, r) in enumerate(zip(plants, sol.rho, strict=True)):
         X, Y = sol.storage(r)
-        df = sol.basis.df(r)
         Ah, Bh, Ch, Dh = sol.Ahat[i], sol.Bhat[i], sol.Chat[i], sol.Dhat[i]
         for v in rate_vertices:
-            dX = sum(d * v * Xk for d, Xk in zip(df, sol.X, strict=True))
-            dY = sum(d * v * Yk for d, Yk in zip(df, sol.Y, strict=True))
+            dX, dY = sol.basis.combine(sol.X, r, v)[1], sol.basis.combine(sol.Y, r, v)[1]
             ev = np.linalg.eigvalsh(synthesis_lmi(g, X, Y, dX, dY, Ah, Bh, Ch, Dh, sol.gamma))
             worst_lmi = max(worst_lmi, ev[-1] / max(1.0, np.abs(ev).max()))
         ev = np.linalg.eigvalsh(coupling(X, Y))
