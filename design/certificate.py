@@ -81,6 +81,10 @@ class PiecewiseLinear:
                     out.append((i, k, float(min(max(s, 0.0), 1.0))))
         return out
 
+    def ends(self, k: int) -> range:
+        """The nodes that interval k blends (the one node of a constant storage)."""
+        return range(k, k + 2) if self.nodes.size > 1 else range(1)
+
     def at(self, Pn: list[np.ndarray], k: int, s: float, v: float = 0.0) -> tuple:
         """(P, ∂P at rate v [rad/s]) in interval k at position s, from the node values Pn."""
         if self.nodes.size == 1:
@@ -176,11 +180,10 @@ def _scaled(loops: list[SS], t: np.ndarray) -> list[SS]:
     ]
 
 
-def congruence(factors: list[np.ndarray], k: int, s: float) -> np.ndarray:
+def congruence(storage: PiecewiseLinear, factors: list[np.ndarray], k: int, s: float) -> np.ndarray:
     """T̄⁻¹ for interval k at position s, T̄ blended between the node factors like P: the
     BRL matrix's state block is checked (and solved) as T̄⁻ᵀ (P A + A'P + ∂P) T̄⁻¹, where P ≈ I."""
-    T = factors[k : k + 2] if len(factors) > 1 else factors
-    return np.linalg.inv((1.0 - s) * T[0] + s * T[-1])
+    return np.linalg.inv(storage.at(factors, k, s)[0])
 
 
 def riccati_factor(cl: SS, gamma: float) -> np.ndarray:
@@ -279,7 +282,7 @@ def brl_gain(
     min_p = float(min(np.linalg.eigvalsh(P)[0] for P in Pn))
     terms = []
     for i, k, s in cases:
-        Ti = congruence(factors, k, s)
+        Ti = congruence(storage, factors, k, s)
         terms += _transformed(loops[i], storage, Pn, factors, k, s, vertices, Ti)
     if not all(certainly_negative(-P, 2 * EPS * np.abs(P) + eP)[0] for _, P, _, eP, _ in terms):
         return np.inf, np.nan, min_p
@@ -367,7 +370,7 @@ def _transformed(
     r = float(R.sum(axis=1).max())
     (At, eA), (Bt, eB), (Ct, dC) = _product(T, A, Ti), _product(T, B), _product(C, Ti)
     # the storage's node values in these coordinates, W_j' Pn[j] W_j, and their error bounds
-    ends = range(k, k + 2) if len(Pn) > 1 else range(1)
+    ends = storage.ends(k)
     Z, eZ = {}, {}
     for j in ends:
         W, eW = _product(factors[j], Ti)
@@ -420,7 +423,7 @@ class BrlSdp:
         margin: float,
     ) -> None:
         n = loops[0][0].shape[0]
-        self.margin, self.factors = margin, factors
+        self.margin = margin
         sdp = self.sdp = AffineSdp()
         self.gamma, self.t = sdp.scalar(), sdp.scalar()
         self.Pn = [sdp.sym(n) for _ in storage.nodes]
@@ -430,9 +433,9 @@ class BrlSdp:
             sdp.nsd(lambda P: 1e-6 * I_n - P, [P])
             sdp.nsd(lambda P: P - bound * I_n, [P])
         for i, k, s in cases:
-            ends = self.Pn[k : k + 2] if len(self.Pn) > 1 else self.Pn
-            T = factors[k : k + 2] if len(factors) > 1 else factors
-            S = _block_congruence(congruence(factors, k, s), loops[i])
+            ends = [self.Pn[j] for j in storage.ends(k)]
+            T = [factors[j] for j in storage.ends(k)]
+            S = _block_congruence(congruence(storage, factors, k, s), loops[i])
             for v in vertices:
 
                 def lmi(g, t, *ends, cl=loops[i], k=k, s=s, v=v, T=T, S=S):  # noqa: ANN001, ANN202
