@@ -168,7 +168,8 @@ def test_the_shipped_campaigns_fit_the_fmus(built) -> None:
 @pytest.mark.slow
 def test_a_failing_run_becomes_a_row_and_the_campaign_completes(built, tmp_path) -> None:
     text = GRID.split("[parameters]")[0] + (
-        "[parameters]\ncontroller_parameters.lpv.tau_max = { grid = [6.3e-6, -1.0] }\n"
+        "[parameters]\ncontroller_parameters.lpv.tau_max = "
+        f"{{ grid = [{NOMINAL_PLANT.tau_max!r}, -1.0] }}\n"
     )
     path = write_campaign(tmp_path, text)
     res = maglev_lpv.campaign(path, built.folder, tmp_path / "out", workers=2)
