@@ -120,14 +120,9 @@ def synthesize_lti(
     sc = scaling or design_scaling(plant, [point])
     g = g_si.scaled(sc)
     rho = np.array([0.0])
-    say(f"{name}: minimizing γ")
-    sdp = SynthesisSdp([g], rho, bound=STORAGE_BOUND)
-    opt = sdp.minimize_gamma()
-    gamma = backoff * opt.gamma
-    say(
-        f"{name}: back-off to γ = {gamma:.5g} ({backoff:g} × γ_opt), maximizing the coupling margin"
-    )
-    sol = sdp.maximize_coupling(gamma)
+    say(f"{name}: minimizing γ, then back-off ({backoff:g} × γ_opt) maximizing the coupling margin")
+    opt, sol = SynthesisSdp([g], rho, bound=STORAGE_BOUND).back_off(backoff)
+    gamma = sol.gamma
     K = sc.unscale_controller(*sol.controller(g, 0.0))
     norm, worst = verify_controller(g_si, K, gamma)
     t = time.perf_counter() - t0

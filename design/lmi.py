@@ -250,6 +250,13 @@ class SynthesisSdp:
         """At γ, maximize the coupling margin t ≤ 1 (the back-off step)."""
         return self._solve({self.t: -1.0}, {self.gamma: gamma})
 
+    def back_off(self, backoff: float) -> tuple[LmiSolution, LmiSolution]:
+        """(γ-minimizing solution, solution at backoff·γ_opt with the coupling margin
+        maximized), both from this one compiled problem."""
+        opt = self.minimize_gamma()
+        log.debug(f"  back-off to γ = {backoff * opt.gamma:.5g} ({backoff:g} × γ_opt)")
+        return opt, self.maximize_coupling(backoff * opt.gamma)
+
     def _solve(self, cost: dict, fixed: dict) -> LmiSolution:
         gamma_fixed = fixed.get(self.gamma)
         t0 = time.perf_counter()

@@ -171,9 +171,9 @@ def lpv_lmis(
     """(γ-minimizing solution, back-off solution) of the LPV synthesis LMIs: γ_opt first, then
     at backoff·γ_opt the coupling margin is maximized, on the same compiled SDP."""
     sdp = SynthesisSdp(plants, rho, basis, nu, structure, bound=STORAGE_BOUND)
-    opt = sdp.minimize_gamma()
-    log.info(f"LPV: back-off to γ = {backoff * opt.gamma:.5g} ({backoff:g} × γ_opt)")
-    return opt, sdp.maximize_coupling(backoff * opt.gamma)
+    opt, sol = sdp.back_off(backoff)
+    log.info(f"LPV: back-off to γ = {sol.gamma:.5g} ({backoff:g} × γ_opt)")
+    return opt, sol
 
 
 def controller_at(
