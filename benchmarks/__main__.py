@@ -13,6 +13,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from maglev_lpv.metadata import environment
+
 AREAS = ("synthesis", "cosim", "campaign", "native", "paper")
 DEFAULT_OUT = Path(__file__).parent / "results.json"
 
@@ -83,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
             "quick": args.quick,
             "python": sys.version.split()[0],
             "argv": sys.argv[1:],
+            "environment": environment(),
         }
     }
     from benchmarks import report

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from benchmarks.synthesis import LAYERS
+from maglev_lpv.metadata import environment_line
 
 Row = tuple[str, str, str, str, str, str]
 
@@ -379,6 +380,8 @@ def markdown(res: dict[str, Any]) -> str:
         f"{'quick' if meta.get('quick') else 'full'} run, {meta.get('wall_s', 0):.0f} s. "
         "Medians over n runs; spread = (max − min)/median."
     )
+    if meta.get("environment"):
+        head += f" Environment: {environment_line(meta['environment'])}."
     lines = [
         head,
         "",

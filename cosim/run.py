@@ -16,7 +16,7 @@ from pathlib import Path
 
 from ..errors import FmuError, ParameterError
 from ..interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
-from ..metadata import package_version
+from ..metadata import environment, package_version
 from .master import CoSimulation
 from .metrics import compute_metrics
 from .scenario import Scenario
@@ -75,7 +75,7 @@ def file_sha256(path: Path) -> str:
 
 def provenance(scenario: Scenario, sim: CoSimulation, controller: str) -> dict:
     """SHA-256 of the scenario and of each FMU of the loop, the FMUs' kind, the package
-    version, the UTC time."""
+    version, the UTC time and the environment (numeric stack, BLAS, CPU, Python)."""
     models = (REFERENCE_FMU, CONTROLLER_FMUS[controller], PLANT_FMU)
     return {
         "scenario_sha256": scenario.fingerprint,
@@ -83,6 +83,7 @@ def provenance(scenario: Scenario, sim: CoSimulation, controller: str) -> dict:
         "fmu_sha256": {m: file_sha256(sim.fmus / f"{m}.fmu") for m in models},
         "maglev_lpv": package_version(),
         "utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "environment": environment(),
     }
 
 

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..metadata import environment
 from .weights import ScheduledWeights
 
 if TYPE_CHECKING:
@@ -170,6 +171,7 @@ def design_summary(design: Design) -> dict:
             "backoff": design.settings.backoff,
         },
         "times_s": design.times,
+        "environment": environment(),
     }
     if design.lpv is not None:
         summary["lpv"] = lpv_entry(design.lpv)

@@ -11,6 +11,8 @@ from pathlib import Path
 import pytest
 from support import ecos_available, write_controllers
 
+from maglev_lpv.metadata import environment, environment_line
+
 
 @pytest.mark.slow
 def test_benchmarks_run_at_tiny_sizes(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
@@ -62,6 +64,7 @@ def test_benchmarks_run_at_tiny_sizes(tmp_path: Path, capsys: pytest.CaptureFixt
     assert "| FMU path lpv |" in table and "RTF ≥ 500" in table and "design + certificate" in table
     assert "| fmpy master, native FMUs |" in table and "RTF ≥ 2000" in table
     assert res["table_markdown"] in table
+    assert res["meta"]["environment"] == environment() and environment_line() in table
 
 
 def test_main_job_stage_split() -> None:

@@ -23,6 +23,7 @@ from maglev_lpv.campaign.report import paper_high_scale
 from maglev_lpv.campaign.results import JOURNAL, TABLE, read_journal
 from maglev_lpv.campaign.spec import load_campaign, resolve_campaign
 from maglev_lpv.cli import main
+from maglev_lpv.metadata import environment, environment_line
 
 SCENARIO = """controllers = ["lpv", "hinf_pointing"]
 stop_time_s = {stop}
@@ -233,7 +234,9 @@ def test_ctrl_c_keeps_the_finished_runs_and_a_rerun_does_only_the_rest(built, tm
     report = res.report.read_text()
     assert "## Where each controller stops succeeding" in report
     assert (out / "fig_robustness_map.png").read_bytes()[:4] == b"\x89PNG"
-    assert json.loads((out / "campaign.json").read_text())["runs"] == 20
+    manifest = json.loads((out / "campaign.json").read_text())
+    assert manifest["runs"] == 20 and manifest["environment"] == environment()
+    assert f"Environment (the campaign's client): {environment_line()}." in report
 
 
 @contextlib.contextmanager

@@ -19,6 +19,7 @@ import maglev_lpv
 from maglev_lpv.cli import main
 from maglev_lpv.errors import FmuError
 from maglev_lpv.interface import CONTROLLER_FMUS
+from maglev_lpv.metadata import environment
 
 
 @pytest.fixture(scope="session")
@@ -194,7 +195,15 @@ def test_simulate_command_writes_csv_and_metrics(fmus, tmp_path, capsys):
             "provenance",
         ]
         prov = e["provenance"]
-        assert set(prov) == {"scenario_sha256", "fmu_sha256", "fmu_kind", "maglev_lpv", "utc"}
+        assert set(prov) == {
+            "scenario_sha256",
+            "fmu_sha256",
+            "fmu_kind",
+            "maglev_lpv",
+            "utc",
+            "environment",
+        }
+        assert prov["environment"] == environment()
         assert prov["fmu_kind"] == "pythonfmu"
         assert prov["scenario_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
         assert set(prov["fmu_sha256"]) == {

@@ -13,6 +13,7 @@ from maglev_lpv.cosim.metrics import compute_metrics
 from maglev_lpv.cosim.run import Run
 from maglev_lpv.cosim.scenario import SCENARIO_DIR, load_scenario
 
+from maglev_lpv.metadata import environment_line
 from maglev_lpv.paper.figures import SIGNALS, anti_windup_figure, fig6
 from maglev_lpv.paper.findings import CLUES, direction_rows, fitting_direction, overlap
 from maglev_lpv.paper.job import ANTI_WINDUP, AW_SUFFIX, run_paper
@@ -97,6 +98,7 @@ def test_report_has_the_paper_numbers_beside_ours(runs, tmp_path):
     for d in DIRECTIONS:
         assert f"![θ, {DIRECTIONS[d]}](fig_theta_{d}.png)" in text
     assert "## What reproduces the paper and what does not" in text
+    assert f"Environment: {environment_line()}." in text  # the runs' environment, in one line
     assert text.count(f"| {RAMPS[HIGH, OPPOSING]}{AW_SUFFIX} |") == 2 * 4  # AW table + every run
     assert (
         "| the LPV table has PM ≥ 40° and a gain margin ≥ 6 dB over ρ (paper: 44.03°, 13.15 dB)"

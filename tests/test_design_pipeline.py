@@ -18,6 +18,7 @@ from maglev_lpv.design.weights import paper_weights
 
 import maglev_lpv
 from maglev_lpv.errors import ParameterError
+from maglev_lpv.metadata import environment
 
 GRID_POINTS = 3
 NU_DEG_S = 0.1
@@ -48,6 +49,7 @@ def design_run(tmp_path_factory):
 @pytest.mark.slow
 def test_controller_files_in_schema(design_run):
     out, summary, _ = design_run
+    assert summary["environment"] == json.loads(json.dumps(environment()))
     w = paper_weights()
     for name, rho in (("hinf_pointing", w.rho_p), ("hinf_slewing", w.rho_a)):
         path = out / "controllers" / f"{name}.json"

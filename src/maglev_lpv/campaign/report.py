@@ -18,6 +18,7 @@ from scipy.stats import norm  # noqa: E402
 
 from ..cosim.scenario import resolve_scenario  # noqa: E402
 from ..interface import CONTROLLER_FMUS  # noqa: E402
+from ..metadata import environment_line  # noqa: E402
 from ..paper.figures import DPI, FIGURE_CONTROLLERS  # noqa: E402
 from ..paper.numbers import HIGH, NAMES, PRINTED, RAMPS  # noqa: E402
 from .results import BAND_KEY, FAILED  # noqa: E402
@@ -306,6 +307,9 @@ def write_report(out: Path, campaign: Campaign, table: pa.Table, manifest: dict)
         f"`{campaign.sha256[:12]}`, FMUs "
         + ", ".join(f"{m} `{h[:12]}`" for m, h in manifest.get("fmu_sha256", {}).items())
         + ".",
+        "",
+        "Environment (the campaign's client): "
+        f"{environment_line(manifest.get('environment', {}))}.",
         "",
         "| parameter | varied as |",
         "|---|---|",

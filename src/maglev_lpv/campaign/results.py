@@ -28,7 +28,7 @@ from ..cosim.metrics import METRIC_KEYS
 from ..cosim.run import file_sha256
 from ..errors import CampaignError
 from ..interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
-from ..metadata import package_version
+from ..metadata import environment, package_version
 from ..outputs import output_file
 from .spec import Campaign
 
@@ -75,6 +75,7 @@ def manifest(campaign: Campaign, fmus: Path) -> dict:
         "runs": campaign.n_runs,
         "maglev_lpv": package_version(),
         "utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "environment": environment(),
     }
 
 
