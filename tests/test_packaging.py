@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import ast
 import importlib
+import re
 import shutil
-import site
 import subprocess
 import sys
 import sysconfig
 import venv
 import zipfile
+from collections.abc import Iterable
 from pathlib import Path
 
 import pytest
@@ -21,6 +22,7 @@ from maglev_lpv.fmu_src.native.generate import C_DIR
 
 import maglev_lpv
 from maglev_lpv.campaign.spec import CAMPAIGN_DIR
+from maglev_lpv.extras import EXTRAS
 
 ROOT = Path(__file__).resolve().parent.parent
 STAGES = {
@@ -92,41 +94,41 @@ def test_wheel_holds_everything_read_at_run_time(wheel):
     assert "maglev-lpv = maglev_lpv.cli:main" in zipfile.ZipFile(wheel).read(entry).decode()
 
 
-@pytest.mark.slow
-def test_wheel_installs_one_namespace(wheel, tmp_path):
-    """In a fresh environment (the dependencies from this one, behind its own site-packages):
-    maglev_lpv imports from the installed wheel, `import design` fails, and the API lists the
-    shipped scenarios."""
-    env = tmp_path / "venv"
+def environment_with(wheel: Path, env: Path, without: Iterable[str] = ()) -> Path:
+    """A fresh virtual environment at `env` with the wheel installed and this environment's
+    other packages linked into its site-packages, except the distributions named in `without`
+    (their import packages and dist-info folders are absent, as if never installed); returns
+    its Python."""
     venv.create(env, with_pip=False)
     python = env / "bin" / "python"
     purelib = "import sysconfig; print(sysconfig.get_paths()['purelib'])"
-    own = subprocess.run(
-        [str(python), "-c", purelib], capture_output=True, text=True, check=True
-    ).stdout.strip()
-    ours = {
-        sysconfig.get_paths()["purelib"],
-        sysconfig.get_paths()["platlib"],
-        *site.getsitepackages(),
-    }
+    own = Path(
+        subprocess.run(
+            [str(python), "-c", purelib], capture_output=True, text=True, check=True
+        ).stdout.strip()
+    )
+    skip = {"maglev_lpv", *(name.replace("-", "_").lower() for name in without)}
+    ours = {Path(sysconfig.get_paths()["purelib"]), Path(sysconfig.get_paths()["platlib"])}
+    for folder in ours:
+        for entry in folder.iterdir():
+            top = entry.name.split("-")[0].split(".")[0].lower()
+            if top not in skip and not (own / entry.name).exists():
+                (own / entry.name).symlink_to(entry)
     subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pip",
-            "--python",
-            str(python),
-            "install",
-            "-q",
-            "--no-deps",
-            str(wheel),
-        ],
+        [sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps"]
+        + [str(wheel)],
         check=True,
         capture_output=True,
         timeout=300,
     )
-    # after the install (else pip finds this environment's maglev-lpv and installs nothing)
-    (Path(own) / "dependencies.pth").write_text("\n".join(sorted(ours)) + "\n")
+    return python
+
+
+@pytest.mark.slow
+def test_wheel_installs_one_namespace(wheel, tmp_path):
+    """In a fresh environment (the dependencies linked in from this one): maglev_lpv imports
+    from the installed wheel, `import design` fails, and the API lists the shipped scenarios."""
+    python = environment_with(wheel, tmp_path / "venv")
     code = (
         "import maglev_lpv as m, pathlib; print(pathlib.Path(m.__file__).parent.parent,"
         " m.scenarios())"
@@ -135,7 +137,7 @@ def test_wheel_installs_one_namespace(wheel, tmp_path):
         [str(python), "-I", "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=120
     )
     assert run.returncode == 0, run.stderr
-    assert run.stdout.startswith(own) and "paper_ramp_nominal" in run.stdout
+    assert run.stdout.startswith(str(tmp_path / "venv")) and "paper_ramp_nominal" in run.stdout
     for name in ("design", "cosim", "fmu_src"):
         run = subprocess.run(
             [str(python), "-I", "-c", f"import {name}"],
@@ -145,6 +147,44 @@ def test_wheel_installs_one_namespace(wheel, tmp_path):
             timeout=60,
         )
         assert run.returncode != 0 and "ModuleNotFoundError" in run.stderr, name
+
+
+@pytest.mark.slow
+def test_commands_without_their_extra_exit_2_naming_it(wheel, tmp_path):
+    """Installed without the extras: the campaign command and a named cross-build exit 2 with
+    one line naming the extra, before any work (no output folder); the rest still works."""
+    python = environment_with(wheel, tmp_path / "venv", without=[*EXTRAS["campaign"], "ziglang"])
+    cli = str(tmp_path / "venv" / "bin" / "maglev-lpv")
+    fmus, out = tmp_path / "fmus", tmp_path / "out"
+    fmus.mkdir()
+    cases = {
+        "campaign": [cli, "campaign", "paper_robustness", "--fmus", str(fmus), "--out", str(out)],
+        "native": [cli, "build-fmus", "--controllers", str(fmus), "--out", str(out)]
+        + ["--kind", "native", "--platform", "win64"],
+    }
+    for extra, command in cases.items():
+        run = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path, timeout=120)
+        assert run.returncode == 2, (extra, run.stderr)
+        lines = run.stderr.strip().splitlines()
+        assert len(lines) == 1 and f"pip install 'maglev-lpv[{extra}]'" in lines[0], run.stderr
+        assert "Traceback" not in run.stderr and not out.exists()
+    code = "import maglev_lpv as m; print(m.campaigns(), m.scenarios())"
+    run = subprocess.run([str(python), "-I", "-c", code], capture_output=True, text=True)
+    assert run.returncode == 0 and "paper_robustness" in run.stdout, run.stderr
+
+
+def test_extras_match_the_package_metadata():
+    """extras.EXTRAS names the modules of every optional-dependencies entry of pyproject.toml
+    except the test extra."""
+    import tomllib
+
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
+        "optional-dependencies"
+    ]
+    for extra, modules in EXTRAS.items():
+        names = {re.split(r"[<>=!~\[ ;]", r, maxsplit=1)[0].lower() for r in extras[extra]}
+        assert names == set(modules), extra
+    assert set(extras) - {"test"} == set(EXTRAS)
 
 
 def test_design_and_campaign_are_the_functions_after_every_import():

@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .design.settings import PAPER_DESIGN, DesignSettings, Structure
-from .errors import CampaignError, FmuError, ParameterError, ScenarioError
+from .errors import FmuError, ParameterError, ScenarioError
+from .extras import require
 from .interface import CONTROLLER_FMUS, FMU_KINDS
 from .outputs import output_folder
 
@@ -138,6 +139,12 @@ def build_fmus(
 
     if platforms is not None and kind != "native":
         raise ParameterError(f"platforms are for kind 'native' only, got kind {kind!r}")
+    if platforms is not None:
+        from .fmu_src.native.compiler import toolchain
+
+        for p in platforms:  # a platform asked for by name: its compiler before any work
+            if not toolchain(p).available:
+                require("native", f"native {p} binaries")
     with tempfile.TemporaryDirectory(prefix="maglev_controllers_") as tmp:
         if isinstance(design_or_controllers, Design):
             for name, table in design_or_controllers.controllers.items():
@@ -272,6 +279,8 @@ def campaign(
 
     Raises
     ------
+    MissingExtraError
+        The extra ``campaign`` (dask, distributed, pyarrow, tqdm) is not installed.
     CampaignError
         The campaign file, one of its samples or the output folder is invalid (the message
         names the key), before any run. A failing run is a row, not an exception.
@@ -282,13 +291,9 @@ def campaign(
     >>> res.table.num_rows, res.report.name                               # doctest: +SKIP
     (168, 'report.md')
     """
-    try:
-        from .campaign.job import run_campaign
-    except ImportError as e:
-        raise CampaignError(
-            f"campaigns need dask, distributed, pyarrow and tqdm ({e}): allowed an environment "
-            "with them, pip install 'maglev-lpv[campaign]'"
-        ) from None
+    require("campaign", "campaigns")
+    from .campaign.job import run_campaign
+
     return run_campaign(campaign, _fmu_folder(fmus), Path(out), scheduler, workers, progress)
 
 

@@ -11,6 +11,7 @@ __all__ = [
     "FmuError",
     "Interrupted",
     "MaglevError",
+    "MissingExtraError",
     "ParameterError",
     "ScenarioError",
     "SynthesisError",
@@ -41,6 +42,11 @@ class SynthesisError(MaglevError, RuntimeError):
 
 class FmuError(MaglevError, RuntimeError):
     """An FMU is missing, lacks a variable the master needs, or failed during a run."""
+
+
+class MissingExtraError(MaglevError, ImportError):
+    """A command needs an optional extra that is not installed; the message names the extra
+    (``pip install 'maglev-lpv[campaign]'``)."""
 
 
 class Interrupted(KeyboardInterrupt):
