@@ -2,7 +2,7 @@
 
 Archive layout:
     SystemStructure.ssd      system "closed_loop": components reference, controller, plant
-                             (cosim.interop.SSP_COMPONENTS) with their input/output connectors and
+                             (cosim.topology.SSP_COMPONENTS) with their input/output connectors and
                              units, the four connections, Units, DefaultExperiment (0..stop time;
                              the communication step in two annotations, SSP 1.0 has no field for
                              it: our own, and the Open Simulation Platform's FixedStepAlgorithm
@@ -27,8 +27,8 @@ from fmpy import read_model_description
 
 from ..errors import FmuError, ParameterError
 from ..interface import CONTROLLER_FMUS
-from .interop import CONNECTIONS, PLANT, SIGNALS, component_models, scenario_parameters
 from .scenario import Scenario
+from .topology import CONNECTIONS, PLANT, SIGNALS, component_models, scenario_parameters
 from .trajectory import Trajectory
 
 NS = {
@@ -96,7 +96,7 @@ def export_ssp(scenario: Scenario, fmus: Path, out: Path, controller: str | None
     """Write the closed loop of `controller` (default: the scenario's first) as an SSP archive.
 
     `fmus`: folder with the built .fmu files; parameter values [SI] from the scenario
-    (cosim.interop.scenario_parameters). Returns the archive path.
+    (cosim.topology.scenario_parameters). Returns the archive path.
     """
     controller = controller or scenario.controllers[0]
     if controller not in CONTROLLER_FMUS:
@@ -237,7 +237,7 @@ def fmpy_parameter_set(ssp: Path):
 
 def fmpy_ssp_trajectory(result) -> Trajectory:
     """fmpy.ssp.simulate_ssp's result for an exported closed loop as a Jacobi trajectory
-    (cosim.interop), rows k = 1..N−1.
+    (cosim.topology), rows k = 1..N−1.
 
     fmpy.ssp steps every component with the connector values, then transfers the outputs to
     the inputs, and labels the row with the time t_i the step started at: row i holds the

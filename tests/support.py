@@ -22,9 +22,10 @@ from fmpy.fmi2 import (
     fmi2ValueReference,
 )
 from fmpy.logging import addLoggerProxy
-from maglev_lpv.cosim.interop import SIGNALS, SignalAgreement
+from importers import SignalAgreement
 from maglev_lpv.cosim.master import CoSimulation
 from maglev_lpv.cosim.scenario import SCENARIO_DIR, Scenario, load_scenario
+from maglev_lpv.cosim.topology import SIGNALS
 from maglev_lpv.cosim.trajectory import Trajectory
 from maglev_lpv.design.artifacts import ControllerTable
 from maglev_lpv.design.plant import NOMINAL_PLANT

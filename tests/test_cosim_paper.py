@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 
 import pytest
-from maglev_lpv.cosim.examples import lead_lag_table, scheduled_table
+from examples import lead_lag_table, scheduled_table
 from maglev_lpv.cosim.inprocess import control_law, simulate_inprocess
 from maglev_lpv.cosim.metrics import compute_metrics
 from maglev_lpv.cosim.run import Run

@@ -1,8 +1,8 @@
 """The user docs' instructions, executed: every code block marked `<!-- tested: NAME -->`.
 
 Blocks run in a scratch folder laid out like the repository root after `maglev-lpv paper`
-(out/fmus, cosim/scenarios), each in its own process. The ecos command-line block runs with an
-empty environment apart from PATH and HOME: exactly what the docs tell users to set.
+(out/fmus, cosim/scenarios, tests), each in its own process. The ecos command-line block runs
+with an empty environment apart from PATH and HOME: exactly what the docs tell users to set.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 import support as common
-from maglev_lpv.cosim.interop import compare, read_ecos_csv
+from importers import compare, read_ecos_csv
 from maglev_lpv.cosim.master import parameter_starts
 from maglev_lpv.cosim.scenario import SCENARIO_DIR
 
@@ -63,11 +63,12 @@ def run_block(name: str, cwd: Path, env: dict[str, str] | None = None) -> str:
 
 @pytest.fixture(scope="module")
 def workspace(fmus, tmp_path_factory) -> Path:
-    """A scratch 'repository root': out/fmus (copies) and cosim/scenarios."""
+    """A scratch 'repository root': out/fmus (copies), cosim/scenarios and tests."""
     root = tmp_path_factory.mktemp("docs")
     shutil.copytree(fmus, root / "out" / "fmus")
     (root / "cosim").mkdir()
     (root / "cosim" / "scenarios").symlink_to(SCENARIO_DIR)
+    (root / "tests").symlink_to(Path(__file__).resolve().parent)
     return root
 
 

@@ -1,6 +1,6 @@
 """ecos (the second FMI importer) runs the paper's ramp scenario like the fmpy master.
 
-ecos is Jacobi only (see cosim.interop): it is compared with the same FMUs run by fmpy in the
+ecos is Jacobi only (see cosim.topology): it is compared with the same FMUs run by fmpy in the
 Jacobi order; the Gauss-Seidel master differs from that by one communication step of delay.
 """
 
@@ -11,7 +11,7 @@ import json
 import numpy as np
 import pytest
 import support as common
-from maglev_lpv.cosim.interop import compare, ecos_spec, run_ecos
+from importers import compare, ecos_spec, run_ecos
 from maglev_lpv.cosim.master import CoSimulation
 from maglev_lpv.cosim.run import run_scenario
 

@@ -1,7 +1,7 @@
 """libcosim (DNV's Open Simulation Platform, Python libcosimpy) runs the paper's two ramps from
 the FMUs and from the exported SSP, and agrees with the fmpy master in the Jacobi order.
 
-libcosim's fixed-step algorithm is Jacobi like ecos (cosim.interop); the comparison is on
+libcosim's fixed-step algorithm is Jacobi like ecos (cosim.topology); the comparison is on
 libcosim's own time grid (integer nanoseconds) and within round-off (support.LIBCOSIM_REL_TOL).
 The SSP runs use CosimExecution.from_ssp_file(path) without a step: the step comes from the
 archive's OSP annotation.
@@ -18,12 +18,7 @@ from xml.etree import ElementTree as ET
 import numpy as np
 import pytest
 import support as common
-from maglev_lpv.cosim.interop import (
-    compare,
-    importer_spec,
-    run_libcosim,
-    to_nanoseconds,
-)
+from importers import compare, importer_spec, run_libcosim, to_nanoseconds
 from maglev_lpv.cosim.ssp import NS, OSP_ANNOTATION, export_ssp, osp_base_step
 from maglev_lpv.cosim.trajectory import Trajectory
 

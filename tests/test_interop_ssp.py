@@ -10,8 +10,7 @@ import pytest
 import support as common
 from fmpy import read_model_description
 from fmpy.ssp.ssd import read_ssd
-from maglev_lpv.cosim.interop import CONNECTIONS, SSP_COMPONENTS, compare, ecos_spec, run_ecos
-from maglev_lpv.cosim.interop import scenario_parameters as loop_parameters
+from importers import compare, ecos_spec, run_ecos
 from maglev_lpv.cosim.scenario import CONTROLLER_FMUS, SCENARIO_DIR
 from maglev_lpv.cosim.ssp import (
     export_ssp,
@@ -20,6 +19,8 @@ from maglev_lpv.cosim.ssp import (
     osp_base_step,
     ssp_step,
 )
+from maglev_lpv.cosim.topology import CONNECTIONS, SSP_COMPONENTS
+from maglev_lpv.cosim.topology import scenario_parameters as loop_parameters
 
 from maglev_lpv.cli import main
 from maglev_lpv.errors import FmuError, ParameterError

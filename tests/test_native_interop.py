@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import support as common
-from maglev_lpv.cosim.interop import compare, importer_spec, read_ecos_csv, run_libcosim
+from importers import compare, importer_spec, read_ecos_csv, run_libcosim
 from maglev_lpv.cosim.master import CoSimulation
 from maglev_lpv.cosim.ssp import export_ssp
 

@@ -1,33 +1,19 @@
-"""The closed loop in other FMI importers (ecos, libcosim), in the Jacobi order, and the comparison.
+"""The closed loop in other FMI importers (ecos, libcosim), and the comparison with the master.
 
-Topology (shared by the SSP export, cosim.ssp): three components, named as in SSP_COMPONENTS,
-    reference (SlewReference.fmu) ─ θ_ref, θ_final ─▶ controller ─ τ_cmd ─▶ plant (MagLevPlant.fmu)
-    plant ─ θ ─▶ controller.
+Test code (ecospy and libcosimpy are test extras), not installed with the package. The loop's
+topology, the Jacobi order and the rows of a Jacobi trajectory: cosim.topology. ecos (its only
+algorithm, `fixed_step_algorithm`) and libcosim are Jacobi; ecos has no Gauss-Seidel option, so
+the importers are compared with the master's Jacobi run (CoSimulation.run(..., order="jacobi")).
 
-Execution order and the one-step delay. cosim.master runs Gauss-Seidel (controller, then plant):
-at t_k the controller samples e_k = θ_ref(t_k) − θ(t_k) and the plant holds its new output
-τ = C x_k+1 + D e_k on [t_k, t_k+1). ecos (its only algorithm, `fixed_step_algorithm`) is Jacobi:
-at t_k every FMU gets the outputs of the others at t_k, all step (in parallel), then the
-connections transfer. The plant therefore holds the controller's output at t_k,
-C x_k + D e_k−1, computed from the sample at t_k−1: one communication step (h) more delay on the
-whole controller output than the master. Other importers that step every FMU with the previous
-outputs behave the same way (fmpy.ssp; expected of Simulink's FMU blocks, docs/simulink.md).
-ecos has no Gauss-Seidel option, so the master runs the same FMUs through fmpy in the Jacobi order
-(CoSimulation.run(..., order="jacobi")) and the importers are compared with that run.
+libcosim (DNV's Open Simulation Platform library, Python `libcosimpy`) keeps time in integer
+nanoseconds: t_k = k·h exactly (h a whole number of nanoseconds), converted to a double for every
+fmi2DoStep, so the step sizes the FMUs get are t_k+1 − t_k in doubles, h within ~1e-13 s at
+t = 600 s.
 
-Rows of a Jacobi trajectory: row k holds what every importer sees at the communication point
-t_k = k·h: θ_ref, θ, ω, τ_dist at t_k, the controller outputs at t_k (τ_cmd, held by the plant on
-[t_k, t_k+1), and ρ, the ρ sampled at t_k−1) and τ_applied = sat(τ_cmd).
-
-libcosim (DNV's Open Simulation Platform library, Python `libcosimpy`) has the same fixed-step
-Jacobi algorithm. It keeps time in integer nanoseconds: t_k = k·h exactly (h a whole number of
-nanoseconds), converted to a double for every fmi2DoStep, so the step sizes the FMUs get are
-t_k+1 − t_k in doubles, h within ~1e-13 s at t = 600 s.
-
-The ecos and libcosim runs happen in a child process
-(`python -m maglev_lpv.cosim.interop SPEC.json OUT.csv`, the job's "importer" picks the tool):
-the pythonfmu FMUs of one process share one Python interpreter, and a fresh process keeps the
-importers apart (and a crash of the importer's native code from the caller).
+The ecos and libcosim runs happen in a child process (`python tests/importers.py SPEC.json
+OUT.csv`, the job's "importer" picks the tool): the pythonfmu FMUs of one process share one
+Python interpreter, and a fresh process keeps the importers apart (and a crash of the importer's
+native code from the caller).
 """
 
 from __future__ import annotations
@@ -40,47 +26,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from ..interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
-from .scenario import Scenario
-from .trajectory import COLUMNS, Trajectory
-
-REFERENCE, CONTROLLER, PLANT = "reference", "controller", "plant"
-SSP_COMPONENTS = (REFERENCE, CONTROLLER, PLANT)
-"""Component (instance) names of the closed loop, in the Gauss-Seidel order of cosim.master."""
-
-CONNECTIONS = (
-    (REFERENCE, "theta_ref", CONTROLLER, "theta_ref"),
-    (REFERENCE, "theta_final", CONTROLLER, "theta_final"),
-    (PLANT, "theta", CONTROLLER, "theta"),
-    (CONTROLLER, "tau_cmd", PLANT, "tau_cmd"),
-)
-"""(source component, output, sink component, input) of every connection."""
-
-SIGNALS = {
-    "theta_ref": (REFERENCE, "theta_ref"),
-    "theta": (PLANT, "theta"),
-    "omega": (PLANT, "omega"),
-    "tau_cmd": (PLANT, "tau_cmd"),  # the plant's input: the torque it holds over the step
-    "tau_applied": (PLANT, "tau_applied"),
-    "tau_dist": (PLANT, "tau_dist"),
-    "rho": (CONTROLLER, "rho"),
-}
-"""Trajectory column (after time) → (component, variable) that an importer records."""
-
-
-def component_models(controller: str) -> dict[str, str]:
-    """Component name → FMU model name for the closed loop of `controller` (e.g. "lpv")."""
-    return {REFERENCE: REFERENCE_FMU, CONTROLLER: CONTROLLER_FMUS[controller], PLANT: PLANT_FMU}
-
-
-def scenario_parameters(scenario: Scenario, controller: str) -> dict[str, dict[str, float | bool]]:
-    """Component name → {FMU parameter: value [SI]} for `controller` in `scenario`."""
-    return {
-        REFERENCE: scenario.reference.fmu_parameters(),
-        CONTROLLER: scenario.controller_fmu_parameters(controller),
-        PLANT: scenario.plant_parameters(),
-    }
+from maglev_lpv.cosim.scenario import Scenario
+from maglev_lpv.cosim.topology import CONNECTIONS, SIGNALS, component_models, scenario_parameters
+from maglev_lpv.cosim.trajectory import COLUMNS, Trajectory
 
 
 # ---- ecos ---------------------------------------------------------------------------------------
@@ -144,7 +92,7 @@ def _run_child(spec: dict, importer: str, timeout: float) -> Trajectory:
         job, out = Path(tmp) / "spec.json", Path(tmp) / f"{importer}.csv"
         job.write_text(json.dumps({**spec, "importer": importer}))
         run = subprocess.run(
-            [sys.executable, "-m", __name__, str(job), str(out)],
+            [sys.executable, __file__, str(job), str(out)],
             capture_output=True,
             text=True,
             timeout=timeout,
@@ -216,7 +164,7 @@ def _libcosim_child(spec: dict, out: Path) -> None:
     n = spec["n_steps"]
     slaves = []  # the local slaves stay referenced while the execution runs
     if "ssp" in spec:
-        from .ssp import osp_base_step
+        from maglev_lpv.cosim.ssp import osp_base_step
 
         if osp_base_step(Path(spec["ssp"])) is None:  # libcosimpy 0.0.6 would segfault
             raise RuntimeError(f"{spec['ssp']} has no OSP FixedStepAlgorithm annotation")
@@ -334,7 +282,7 @@ def compare(result: Trajectory, reference: Trajectory) -> dict[str, SignalAgreem
 
 def _main(argv: list[str]) -> int:
     if len(argv) != 2:
-        print(f"usage: python -m {__spec__.name} SPEC.json OUT.csv", file=sys.stderr)
+        print(f"usage: python {__file__} SPEC.json OUT.csv", file=sys.stderr)
         return 2
     spec = json.loads(Path(argv[0]).read_text())
     child = {"ecos": _ecos_child, "libcosim": _libcosim_child}[spec.get("importer", "ecos")]

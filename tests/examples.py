@@ -1,11 +1,10 @@
-"""Hand-made controller tables for tests and demos (not the paper's designs)."""
+"""Hand-made controller tables for the tests (not the paper's designs)."""
 
 from __future__ import annotations
 
 import numpy as np
+from maglev_lpv.design.artifacts import ControllerTable
 from scipy.signal import tf2ss
-
-from ..design.artifacts import ControllerTable
 
 
 def lead_lag_pi(J: float, wc: float) -> tuple[np.ndarray, ...]:
