@@ -3,8 +3,9 @@
 Archive layout:
     SystemStructure.ssd      system "closed_loop": components reference, controller, plant
                              (cosim.topology.SSP_COMPONENTS) with their input/output connectors and
-                             units, the four connections, Units, DefaultExperiment (0..stop time;
-                             the communication step in two annotations, SSP 1.0 has no field for
+                             units, the four connections, OMSimulator's annotation (system type
+                             and fixed step), Units, DefaultExperiment (0..stop time; the
+                             communication step in two more annotations, SSP 1.0 has no field for
                              it: our own, and the Open Simulation Platform's FixedStepAlgorithm
                              that libcosim reads)
     resources/<Model>.fmu    the three FMUs
@@ -38,6 +39,8 @@ NS = {
     "mlv": "https://maglev-lpv/ssp-annotations",
     # libcosim's SSP 1.0 reader matches the literal prefixes ssd:, ssc:, ssv: and osp:
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    # OMSimulator's reader (pugixml) matches the literal prefixes ssd:, ssc: and oms:
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
 }
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
@@ -45,6 +48,15 @@ STEP_ANNOTATION = "org.maglev-lpv.communication"
 OSP_ANNOTATION = "com.opensimulationplatform"
 """Annotation type of the OSP's algorithm choice: libcosim takes its fixed step from it (without
 it, libcosimpy's CosimExecution.from_ssp_file(path) with no step size crashes)."""
+OMS_ANNOTATION = "org.openmodelica"
+"""Annotation type of OMSimulator's settings. OMSimulator takes the type of a system only from
+<oms:Annotations><oms:SimulationInformation> in the first ssc:Annotation of the system's
+ssd:Annotations, if that one has this type (without it the import fails: "Unable to add
+System"); a FixedStepMaster there makes it a weakly coupled (co-simulation) system stepped with
+the master algorithm named by its description, "oms-ma" for the fixed step stepSize [s]."""
+OMS_FIXED_STEP_MASTER = "oms-ma"
+OMS_RELATIVE_TOLERANCE = 1e-4
+"""relativeTolerance of the FixedStepMaster: OMSimulator's default; its schema requires one."""
 BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 
 
@@ -68,6 +80,11 @@ def _units(parent: ET.Element, tag: str, used: set[str], descriptions: list) -> 
             b: str(getattr(unit.baseUnit, b)) for b in BASE_UNITS if getattr(unit.baseUnit, b, 0)
         }
         _el(_el(units, "ssc:Unit", name=name), "ssc:BaseUnit", **exps)
+
+
+def _decimal(value: float) -> str:
+    """`value` as an xs:decimal literal (no exponent), the shortest that reads back as `value`."""
+    return np.format_float_positional(float(value), unique=True, trim="0")
 
 
 def _literal(kind: str, value: float | bool | int) -> str:
@@ -166,6 +183,15 @@ def export_ssp(scenario: Scenario, fmus: Path, out: Path, controller: str | None
             endElement=sink,
             endConnector=in_var,
         )
+    # OMSimulator: first (only) annotation of the system, see OMS_ANNOTATION
+    oms = _el(_el(system, "ssd:Annotations"), "ssc:Annotation", type=OMS_ANNOTATION)
+    _el(
+        _el(_el(oms, "oms:Annotations"), "oms:SimulationInformation"),
+        "oms:FixedStepMaster",
+        description=OMS_FIXED_STEP_MASTER,
+        stepSize=_decimal(scenario.step),
+        relativeTolerance=_decimal(OMS_RELATIVE_TOLERANCE),
+    )
     _units(root, "ssd:Units", used_units, list(descriptions.values()))
     experiment = _el(
         root, "ssd:DefaultExperiment", startTime="0.0", stopTime=repr(scenario.stop_time)
@@ -211,6 +237,16 @@ def osp_base_step(ssp: Path) -> float | None:
     path = f"ssd:DefaultExperiment/ssd:Annotations/ssc:Annotation[@type='{OSP_ANNOTATION}']"
     algorithm = _ssd(ssp).find(f"{path}/osp:Algorithm/osp:FixedStepAlgorithm", NS)
     return None if algorithm is None else float(algorithm.get("baseStepSize"))
+
+
+def oms_step(ssp: Path) -> float | None:
+    """The stepSize [s] of the archive's OMSimulator FixedStepMaster, found as OMSimulator finds
+    it (the first annotation of the root system), None without one."""
+    first = _ssd(ssp).find("ssd:System/ssd:Annotations/ssc:Annotation", NS)
+    if first is None or first.get("type") != OMS_ANNOTATION:
+        return None
+    master = first.find("oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster", NS)
+    return None if master is None else float(master.get("stepSize"))
 
 
 def fmpy_parameter_set(ssp: Path):

@@ -1,21 +1,30 @@
-"""SSP export: archive, schema, ecos (applies the parameter set), fmpy.ssp (does not)."""
+"""SSP export: archive, schemas (SSP 1.0 and OMSimulator's annotation), ecos (applies the
+parameter set), fmpy.ssp (does not)."""
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
 import zipfile
 from pathlib import Path
 
+import fmpy
 import pytest
 import support as common
 from fmpy import read_model_description
 from fmpy.ssp.ssd import read_ssd
 from importers import compare, ecos_spec, run_ecos
+from lxml import etree
 from maglev_lpv.cosim.scenario import CONTROLLER_FMUS, SCENARIO_DIR
 from maglev_lpv.cosim.ssp import (
+    NS,
+    OMS_ANNOTATION,
+    _decimal,
     export_ssp,
     fmpy_parameter_set,
     fmpy_ssp_trajectory,
+    oms_step,
     osp_base_step,
     ssp_step,
 )
@@ -87,6 +96,103 @@ def test_archive_layout_schema_connectors_units(ssp, fmus) -> None:
     assert ssp_step(ssp) == common.scenario(NAME).step
     # the OSP algorithm annotation (libcosim's step) passed the schema validation above
     assert osp_base_step(ssp) == common.scenario(NAME).step
+
+
+SSP_SCHEMA = Path(fmpy.__file__).parent / "ssp" / "schema" / "SystemStructureDescription.xsd"
+OMS_SCHEMA = Path(__file__).parent / "data" / "oms_annotations.xsd"
+"""Our schema of the OMSimulator annotation (derived from OMSimulator's oms.xsd and reader)."""
+
+
+@functools.cache
+def schema(path: Path) -> etree.XMLSchema:
+    return etree.XMLSchema(etree.parse(str(path)))
+
+
+def check_ssd(root: etree._Element) -> None:
+    """Raise unless `root` is an SSP 1.0 SystemStructureDescription whose root system carries a
+    valid OMSimulator annotation where OMSimulator reads it (the first of its annotations).
+
+    The annotation's content is lax in SSP 1.0 (any element), so it is checked on its own."""
+    schema(SSP_SCHEMA).assertValid(root)
+    first = root.find("ssd:System/ssd:Annotations/ssc:Annotation", NS)
+    if first is None or first.get("type") != OMS_ANNOTATION:
+        raise AssertionError(f"the root system's first annotation is not {OMS_ANNOTATION}")
+    (content,) = first
+    schema(OMS_SCHEMA).assertValid(copy.deepcopy(content))
+
+
+def ssd_of(ssp: Path) -> etree._Element:
+    with zipfile.ZipFile(ssp) as zf:
+        return etree.fromstring(zf.read("SystemStructure.ssd"))
+
+
+def test_ssd_validates_against_ssp_and_omsimulator_schemas(ssp) -> None:
+    check_ssd(ssd_of(ssp))
+    assert oms_step(ssp) == common.scenario(NAME).step
+    root = ssd_of(ssp)
+    # OMSimulator's reader matches prefixed names: the document must use the oms: prefix
+    assert root.nsmap["oms"] == NS["oms"]
+
+
+def _drop(root, path: str) -> None:
+    (el,) = root.findall(path, NS)
+    el.getparent().remove(el)
+
+
+def _before_oms(root) -> None:
+    annotations = root.find("ssd:System/ssd:Annotations", NS)
+    other = etree.Element(f"{{{NS['ssc']}}}Annotation", type="org.example")
+    annotations.insert(0, other)
+
+
+def _attribute(path: str, name: str, value: str | None):
+    def change(root) -> None:
+        (el,) = root.findall(path, NS)
+        if value is None:
+            del el.attrib[name]
+        else:
+            el.set(name, value)
+
+    return change
+
+
+def _annotations_first(root) -> None:
+    system = root.find("ssd:System", NS)
+    annotations = system.find("ssd:Annotations", NS)
+    system.remove(annotations)
+    system.insert(0, annotations)
+
+
+MASTER = "ssd:System/ssd:Annotations/ssc:Annotation/oms:Annotations/oms:SimulationInformation/"
+MASTER += "oms:FixedStepMaster"
+BROKEN = {
+    "no annotation": lambda root: _drop(root, "ssd:System/ssd:Annotations"),
+    "another annotation first": _before_oms,
+    "no FixedStepMaster": lambda root: _drop(root, MASTER),
+    "no description": _attribute(MASTER, "description", None),
+    "unknown master": _attribute(MASTER, "description", "fixed"),
+    "no stepSize": _attribute(MASTER, "stepSize", None),
+    "exponent in stepSize": _attribute(MASTER, "stepSize", "1e-05"),
+    "no relativeTolerance": _attribute(MASTER, "relativeTolerance", None),
+    "SSP element order": _annotations_first,
+    "SSP unknown attribute": _attribute("ssd:System", "stepSize", "0.1"),
+}
+
+
+@pytest.mark.parametrize("broken", BROKEN)
+def test_check_ssd_rejects(ssp, broken) -> None:
+    """The schema check can fail: each of these changes to the exported SSD is rejected."""
+    root = ssd_of(ssp)
+    BROKEN[broken](root)
+    with pytest.raises((etree.DocumentInvalid, AssertionError)):
+        check_ssd(root)
+
+
+def test_step_is_written_as_a_decimal() -> None:
+    """oms.xsd types stepSize as xs:decimal, which has no exponent."""
+    for step in (0.1, 0.125, 1e-5, 1 / 3, 600.0):
+        text = _decimal(step)
+        assert float(text) == step and "e" not in text.lower(), text
 
 
 def test_parameter_set_holds_the_scenario_values(ssp) -> None:
