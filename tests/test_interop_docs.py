@@ -13,13 +13,16 @@ import re
 import shutil
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import pytest
 import support as common
 from importers import compare, read_ecos_csv
+from lxml import etree
 from maglev_lpv.cosim.master import parameter_starts
 from maglev_lpv.cosim.scenario import SCENARIO_DIR
+from maglev_lpv.cosim.ssp import NS
 
 
 @pytest.fixture(scope="session")
@@ -205,3 +208,25 @@ def test_the_variable_table_lists_every_fmu_parameter(built) -> None:
         names = parameter_starts(path)
         missing = [n for n in names if f"`{n}`" not in page]
         assert not missing, (model, missing)
+
+
+def test_omsimulator_section_matches_the_export(ssp) -> None:
+    """ssp.md's OMSimulator annotation is the exported one, and its command lines run the
+    exported ramp to the scenario's stop time (OMSimulator itself is not run here)."""
+    page = (DOCS / "ssp.md").read_text()
+    (xml,) = re.findall(r"```xml\n(.*?)\n```", page, re.S)
+    declarations = " ".join(f'xmlns:{p}="{NS[p]}"' for p in ("ssd", "ssc", "oms"))
+    parser = etree.XMLParser(remove_blank_text=True)
+    (documented,) = etree.fromstring(f"<doc {declarations}>{xml}</doc>", parser)
+    with zipfile.ZipFile(ssp) as zf:
+        exported = etree.fromstring(zf.read("SystemStructure.ssd")).find(
+            "ssd:System/ssd:Annotations", NS
+        )
+
+    def canonical(el) -> bytes:
+        return etree.tostring(el, method="c14n", exclusive=True)
+
+    assert canonical(documented) == canonical(exported)
+    commands = re.findall(r"^OMSimulator --.*$", page, re.M)
+    stop = common.scenario("paper_ramp_nominal").stop_time
+    assert len(commands) == 2 and all(f"--stopTime={stop:g} " in c for c in commands), commands
