@@ -1,8 +1,8 @@
 """The user docs' instructions, executed: every code block marked `<!-- tested: NAME -->`.
 
 Blocks run in a scratch folder laid out like the repository root after `maglev-lpv paper`
-(out/fmus, cosim/scenarios), each in its own process. The ecos command-line block runs with an
-empty environment apart from PATH and HOME: exactly what the docs tell users to set.
+(out/fmus, cosim/scenarios, tests), each in its own process. The ecos command-line block runs
+with an empty environment apart from PATH and HOME: exactly what the docs tell users to set.
 """
 
 from __future__ import annotations
@@ -13,13 +13,16 @@ import re
 import shutil
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import pytest
 import support as common
-from maglev_lpv.cosim.interop import compare, read_ecos_csv
+from importers import compare, read_ecos_csv
+from lxml import etree
 from maglev_lpv.cosim.master import parameter_starts
 from maglev_lpv.cosim.scenario import SCENARIO_DIR
+from maglev_lpv.cosim.ssp import NS
 
 
 @pytest.fixture(scope="session")
@@ -63,11 +66,12 @@ def run_block(name: str, cwd: Path, env: dict[str, str] | None = None) -> str:
 
 @pytest.fixture(scope="module")
 def workspace(fmus, tmp_path_factory) -> Path:
-    """A scratch 'repository root': out/fmus (copies) and cosim/scenarios."""
+    """A scratch 'repository root': out/fmus (copies), cosim/scenarios and tests."""
     root = tmp_path_factory.mktemp("docs")
     shutil.copytree(fmus, root / "out" / "fmus")
     (root / "cosim").mkdir()
     (root / "cosim" / "scenarios").symlink_to(SCENARIO_DIR)
+    (root / "tests").symlink_to(Path(__file__).resolve().parent)
     return root
 
 
@@ -204,3 +208,25 @@ def test_the_variable_table_lists_every_fmu_parameter(built) -> None:
         names = parameter_starts(path)
         missing = [n for n in names if f"`{n}`" not in page]
         assert not missing, (model, missing)
+
+
+def test_omsimulator_section_matches_the_export(ssp) -> None:
+    """ssp.md's OMSimulator annotation is the exported one, and its command lines run the
+    exported ramp to the scenario's stop time (OMSimulator itself is not run here)."""
+    page = (DOCS / "ssp.md").read_text()
+    (xml,) = re.findall(r"```xml\n(.*?)\n```", page, re.S)
+    declarations = " ".join(f'xmlns:{p}="{NS[p]}"' for p in ("ssd", "ssc", "oms"))
+    parser = etree.XMLParser(remove_blank_text=True)
+    (documented,) = etree.fromstring(f"<doc {declarations}>{xml}</doc>", parser)
+    with zipfile.ZipFile(ssp) as zf:
+        exported = etree.fromstring(zf.read("SystemStructure.ssd")).find(
+            "ssd:System/ssd:Annotations", NS
+        )
+
+    def canonical(el) -> bytes:
+        return etree.tostring(el, method="c14n", exclusive=True)
+
+    assert canonical(documented) == canonical(exported)
+    commands = re.findall(r"^OMSimulator --.*$", page, re.M)
+    stop = common.scenario("paper_ramp_nominal").stop_time
+    assert len(commands) == 2 and all(f"--stopTime={stop:g} " in c for c in commands), commands
