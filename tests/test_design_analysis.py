@@ -49,7 +49,9 @@ def test_loop_shapes_below_weight_bounds(designs, name):
     d = designs[name]
     w = np.logspace(-6, 5, 4000)
     shapes = loop_shapes(NOMINAL_PLANT, d.K, POINTS[name], d.gamma, w)
-    # ‖F_l‖∞ ≤ γ within verify_controller's 1e-3 tolerance, and every entry is bounded by it
+    # ‖F_l‖∞ ≤ γ within verify_controller's 1e-3 tolerance (python-control's linfnorm on these
+    # loops: within 1.2e-7 of the 50-digit peak of σ_max; 1.8e-5 on stiff loops), and every
+    # entry is bounded by it
     for key in BLOCKS:
         assert np.all(shapes[key] <= shapes[f"{key}_bound"] * (1 + 1e-3)), key
     # the bounds are active: the design is not trivially inside them
@@ -68,9 +70,15 @@ def test_margins_of_hinf_controllers(designs, name, source):
     assert m["gm_db_lower"] < 0.0 < m["gm_db_upper"]  # conditionally stable: a lower GM too
     assert m["gm_db"] == pytest.approx(min(m["gm_db_upper"], -m["gm_db_lower"]))
     assert MARGIN_GRID[0] < m["wc_rad_s"] < MARGIN_GRID[-1]
-    # python-control's result on the same loop
-    assert m["pm_deg"] == pytest.approx(m["control_pm_deg"], abs=1e-4)
-    assert abs(m["control_gm_db"]) == pytest.approx(m["gm_db"], abs=1e-3)
+    # python-control's result on the same loop, to python-control's accuracy. Measured (control
+    # 0.10.2, slycot 0.7.1, AMD EPYC) against the crossings refined in 50-digit mpmath from the
+    # same A, B, C, D: ours are within 5e-10° / 5e-10 dB; stability_margins (ss → tf, polynomial
+    # roots: "badly conditioned" numerators for the slycot controllers) is within 1e-9 for the
+    # LMI controllers but off by 1.0e-4° / 1.7e-4 dB (pointing-slycot) and 1.2e-4° / 2.8e-4 dB
+    # (slewing-slycot), and over 200 equivalent realizations of those loops (states scaled by
+    # e^U(−1, 1)) by up to 1.5e-3° PM and 2.4e-3 dB GM: its accuracy. Tolerances 10× that.
+    assert m["pm_deg"] == pytest.approx(m["control_pm_deg"], abs=1.5e-2)
+    assert abs(m["control_gm_db"]) == pytest.approx(m["gm_db"], abs=2.5e-2)
 
 
 def test_margins_do_not_depend_on_the_grid(designs):
