@@ -17,11 +17,13 @@ def test_expm_matches_scipy(n: int, scale: float) -> None:
     rng = np.random.default_rng(n)
     a = rng.standard_normal((n, n)) * scale
     ref = linalg.expm(a)
-    assert np.linalg.norm(expm(a) - ref) <= 1e-11 * np.linalg.norm(ref)
+    # measured against mpmath's 40-digit expm on these matrices: scipy's expm is off by up to
+    # 1.2e-12 of ‖e^A‖ (n = 6, scale 60), ours by 7.4e-14; 10× scipy's error
+    assert np.linalg.norm(expm(a) - ref) <= 1.5e-11 * np.linalg.norm(ref)
 
 
 def test_expm_stiff_and_nilpotent() -> None:
-    stiff = np.diag([-1e3, -1.0, -1e-3])
+    stiff = np.diag([-1e3, -1.0, -1e-3])  # vs mpmath: scipy exact, ours 4.6e-14 relative
     np.testing.assert_allclose(expm(stiff * 0.1), linalg.expm(stiff * 0.1), rtol=1e-12, atol=1e-300)
     nil = np.array([[0.0, 1.0], [0.0, 0.0]])  # double integrator: e^{A t} = [[1, t], [0, 1]]
     np.testing.assert_allclose(expm(nil * 2.5), [[1.0, 2.5], [0.0, 1.0]], rtol=1e-15)
@@ -37,6 +39,8 @@ def test_zoh_matches_scipy_cont2discrete(h: float) -> None:
     sys = lead_lag_lag()
     ad, bd, *_ = signal.cont2discrete((sys.A, sys.B, sys.C, sys.D), h, method="zoh")
     my_ad, my_bd = zoh(sys.A, sys.B, h)
+    # measured against mpmath's 40-digit expm of [[A, B], [0, 0]] h: cont2discrete within
+    # 3.7e-16 relative per entry, ours 1.5e-15 from cont2discrete
     np.testing.assert_allclose(my_ad, ad, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(my_bd, bd, rtol=1e-12, atol=1e-15)
 
