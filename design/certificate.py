@@ -37,7 +37,9 @@ BRL_SLACKS = (0.01, 0.03, 0.1, 0.3, 1.0)
 GAMMA_STEPS = (1e-9, 1e-7, 1e-5, 1e-4, 1e-3, 1e-2, 0.03, 0.1, 0.3, 1.0)
 EPS = np.finfo(float).eps
 # relative accuracy of hinf_norm, against which a proved bound is cross-checked (measured:
-# python-control's linfnorm over- and underestimates stiff loops by up to 1.8e-5)
+# python-control's linfnorm over- and underestimates stiff loops by up to 1.8e-5; against a
+# 50-digit peak of σ_max: 1.2e-7 low on the pointing and slewing loops, and against the exact
+# rational norms of tests/test_design_certificate.py's STIFF and STIFF_D: 3.6e-7 low, 2.8e-7 high)
 FROZEN_NORM_ACCURACY = 1e-4
 LD = np.longdouble  # extended precision where numpy has it (else double: bounds stay valid)
 EPS_LD = float(np.finfo(LD).eps)

@@ -80,6 +80,7 @@ def test_storage_that_is_not_positive_definite_or_not_dissipative_proves_nothing
 def test_certificate_of_one_lti_loop_is_a_tight_proof(loop):
     cl, norm = loop
     cert = certify([cl], np.array([0.0]), 0.0)
+    # measured: γ 4.4e-4 above the 50-digit norm, python-control's linfnorm 1.2e-7 below it
     assert norm <= cert.gamma <= 1.001 * norm
     assert cert.max_eig_lmi < 0 and cert.min_eig_P > 0
 

@@ -33,6 +33,9 @@ def designs():
 @pytest.mark.parametrize("name", POINTS)
 def test_lmi_gamma_matches_slycot_at_design_points(designs, name):
     gamma_ref, _K = slycot_hinfsyn(NOMINAL_PLANT, POINTS[name])
+    # slycot's γ (SB10AD, gtol √eps) is within 8e-9 of its gtol=1e-12 value and its controller
+    # reaches ‖F_l‖∞ ≤ 1e-5 above it; the LMI γ_opt is 4.7e-5 … 2.2e-4 above slycot's on the
+    # 20-point grid (the storage bound, measured): 1 % is the paper-level agreement asked for
     assert designs[name].gamma_opt == pytest.approx(gamma_ref, rel=0.01)
 
 
@@ -41,6 +44,9 @@ def test_lmi_gamma_matches_slycot_on_frozen_grid(rho):
     point = paper_weights().at(rho)
     gamma_ref, _K = slycot_hinfsyn(NOMINAL_PLANT, point)
     d = synthesize_lti(NOMINAL_PLANT, point)
+    # slycot's γ (SB10AD, gtol √eps) is within 8e-9 of its gtol=1e-12 value and its controller
+    # reaches ‖F_l‖∞ ≤ 1e-5 above it; the LMI γ_opt is 4.7e-5 … 2.2e-4 above slycot's on this
+    # grid (the storage bound, measured): 1 % is the paper-level agreement asked for
     assert d.gamma_opt == pytest.approx(gamma_ref, rel=0.01)
 
 
@@ -57,7 +63,9 @@ def test_closed_loop_hinf_below_gamma(designs, name):
     norm = hinf_norm(closed_loop(generalized_plant(NOMINAL_PLANT, POINTS[name]), d.K))
     assert d.gamma_opt <= d.gamma
     assert norm <= d.gamma
-    # the weighted loop cannot beat the optimum (small slack for the solver's accuracy)
+    # the weighted loop cannot beat the optimum (small slack for the solver's accuracy; the
+    # norm, python-control's linfnorm, is within 1.2e-7 of the 50-digit peak here, and the
+    # back-off puts it 2.0e-2 above γ_opt: measured)
     assert norm >= d.gamma_opt * (1 - 1e-3)
 
 

@@ -75,6 +75,8 @@ def test_summary_keys(design_run):
     for name in ("hinf_pointing", "hinf_slewing"):
         entry = on_disk["controllers"][name]
         assert CONTROLLER_KEYS <= set(entry)
+        # slycot's γ is within 1e-5 of what its controller reaches; the LMI γ_opt 4.7e-5 …
+        # 2.2e-4 above it (measured, tests/test_design_hinf.py): 1 %, the paper-level agreement
         assert entry["gamma_opt"] == pytest.approx(entry["gamma_slycot"], rel=0.01)
         assert entry["min_pm_deg"] > 0 and entry["min_gm_db"] > 0
     weights = on_disk["weights"]
@@ -90,7 +92,7 @@ def test_summary_keys(design_run):
     assert check["literal"]["Reu_at_rho_p_ratio"] > 1.3
     assert len(on_disk["frozen_grid"]) == GRID_POINTS
     for row in on_disk["frozen_grid"]:
-        assert row["ratio"] == pytest.approx(1.0, abs=0.01)
+        assert row["ratio"] == pytest.approx(1.0, abs=0.01)  # γ_opt/γ_slycot, as above
 
 
 @pytest.mark.slow

@@ -103,7 +103,10 @@ def pointing_loop():
 def test_certificate_of_one_lti_loop_bounds_its_hinf_norm():
     loop, norm = pointing_loop()
     cert = certify([loop], np.array([0.0]), 0.0)
-    assert cert.max_frozen_hinf == pytest.approx(norm, rel=1e-6)
+    # python-control's linfnorm twice, in SI and in scaled coordinates: measured 8.5e-8 and
+    # 1.2e-7 below the 50-digit peak of σ_max (3.5e-8 apart); 10× the worst, for each of two
+    assert cert.max_frozen_hinf == pytest.approx(norm, rel=2.5e-6)
+    # the proved bound is 4.4e-4 above the norm, linfnorm's error 1.2e-7 (measured)
     assert cert.gamma >= norm and cert.max_eig_lmi <= 1e-6 and cert.min_eig_P > 0
 
 
