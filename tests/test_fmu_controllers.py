@@ -73,6 +73,8 @@ def test_step_response_equals_continuous_controller(
     e0 = 0.01
     r = run(open_fmu(fmus[name]), step_inputs(e0, theta=0.4, theta_final=0.3), steps)
     y = step_response(design(), e0, r["t"])
+    # measured: both FMU kinds within 7.1e-15 of max|y| of this scipy-expm response, also for
+    # the LPV table below: round-off only, the bar is far above it
     np.testing.assert_allclose(r["tau_cmd"], y, rtol=0, atol=1e-9 * np.max(np.abs(y)))
     np.testing.assert_allclose(r["rho"], 0.1, rtol=1e-12)  # LTI: ρ reported, not clipped
 

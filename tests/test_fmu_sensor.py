@@ -31,6 +31,7 @@ def test_runtime_and_inprocess_noise_are_the_same_numbers(seed):
     numpy's vectorized log and cos may differ from libm's in the last bit."""
     for first in (0, 4093, 10**7):
         fmu = np.array([standard_normal(seed, j) for j in range(first, first + 200)])
+        # measured: identical here; 1e-14 is ~10 ulp of the largest |x| (~5) for other libms
         np.testing.assert_allclose(fmu, sensor_noise(seed, first, 200), rtol=0, atol=1e-14)
 
 
