@@ -192,7 +192,9 @@ REL_TOL = 1e-9
 """Allowed |importer − fmpy| relative to the reference signal's range. Both importers run the
 same FMU code on the same doubles; the only difference is the communication time: ecos passes
 t_k+1 = t_k + h (accumulated, ~1e-12 s off after 6000 steps), the fmpy runs k·h. One step of
-timing difference (Gauss-Seidel vs Jacobi) is ~1e-3 of the range."""
+timing difference (Gauss-Seidel vs Jacobi) is ~1e-3 of the range. Measured (ecospy 0.7.2, both
+ramps, lpv and hinf_pointing): ecos within 6.9e-12 of the range (τ_applied), fmpy.simulate_fmu
+on the cross-check package within 2.5e-14; the limit is 145× the worst."""
 LIBCOSIM_REL_TOL = 1e-11
 """Allowed |libcosim − fmpy Jacobi| relative to the reference signal's range: round-off only.
 libcosim keeps time in integer nanoseconds and hands the FMUs t_k = k·h converted to a double

@@ -68,6 +68,8 @@ def assert_cosimulation_matches_inprocess(
         assert co.time.size == ref.time.size == scenario.n_steps + 1
         # same sampled loop, different integrators (RK4 sub-steps vs DOP853) and expm codes:
         # ~1e-12° with the example tables, ~1e-6° with the real designs; the bar: well below 0.01°
+        # (measured, example tables, both paper ramps, every controller: θ 4.2e-12°, ρ 7.4e-14 rad,
+        # τ_cmd and τ_applied 2.3e-17 N·m, τ_dist 1.9e-19 N·m, θ_ref 8.9e-16 rad)
         assert np.degrees(np.max(np.abs(co.theta - ref.theta))) < 1e-4, controller
         np.testing.assert_allclose(co.theta_ref, ref.theta_ref, atol=1e-12)
         np.testing.assert_allclose(co.rho, ref.rho, rtol=0, atol=math.radians(1e-4))  # as θ

@@ -76,6 +76,8 @@ def test_fmpy_reproduces_the_reference(package, model: str) -> None:
         output=list(ref.dtype.names[1:]),
     )
     assert validate_result(result, ref) == 0.0  # no sample outside the epsilon band
+    # measured: fmpy's times equal the reference's exactly, its signals within 2.5e-14 of their
+    # range (τ_dist of MagLevPlant; the controllers ≤ 1.0e-14): the CSV's round trip
     np.testing.assert_allclose(result["time"], ref["time"], rtol=0, atol=1e-9)
     for name in ref.dtype.names[1:]:
         err = np.max(np.abs(result[name] - ref[name]))
