@@ -11,9 +11,9 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from maglev_lpv.fmu_src.build import fmu_specs
 from maglev_lpv.fmu_src.native.compiler import toolchain
 from maglev_lpv.fmu_src.native.fmu import build_native_fmu
+from maglev_lpv.fmu_src.specs import fmu_specs
 
 pytestmark = [
     pytest.mark.slow,  # Zig builds its C library for a target the first time: 10 s to 2 min

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 from maglev_lpv.cosim.scenario import SCENARIO_DIR
-from maglev_lpv.fmu_src.build import RUNTIME_DIR
 from maglev_lpv.fmu_src.native.generate import C_DIR
+from maglev_lpv.fmu_src.pythonfmu_build import RUNTIME_DIR
 
 import maglev_lpv
 from maglev_lpv.campaign.spec import CAMPAIGN_DIR

@@ -13,7 +13,7 @@ from pathlib import Path
 import fmpy
 
 from ...errors import FmuError
-from ..build import FmuSpec
+from ..specs import FmuSpec
 from . import generate
 from .compiler import PLATFORMS, Toolchain, compile_binary, toolchain
 

@@ -1,5 +1,5 @@
 """The per-FMU part of a native FMU: its modelDescription.xml (the pythonfmu slave's, see
-build.model_description) and its C data (model_data.h / model_data.c)."""
+pythonfmu_build.model_description) and its C data (model_data.h / model_data.c)."""
 
 from __future__ import annotations
 
@@ -12,9 +12,10 @@ import numpy as np
 
 from ...interface import PLANT_FMU, REFERENCE_FMU
 from ...metadata import package_version
-from ..build import FmuSpec, model_description
+from ..pythonfmu_build import model_description
 from ..runtime.controllers import MAX_SENSOR_DELAY
 from ..runtime.numerics import ControllerData
+from ..specs import FmuSpec
 
 C_DIR = Path(__file__).parent / "c"
 COMMON_SOURCES = ("maglev_fmu.c", "maglev_numerics.c")
