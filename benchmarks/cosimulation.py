@@ -6,7 +6,7 @@
   the same ramp (the first `inprocess_stop_s` of it if given; --quick: 60 s), paired with the FMU
   path on the same horizon.
 - fmpy's own simulate_fmu on one FMU alone (plant; LPV controller fed a ramp), paired with the
-  same FMU stepped by cosim.master.Slave; fmpy.ssp.simulate_ssp on the exported closed loop
+  same FMU stepped by cosim.fmi.Slave; fmpy.ssp.simulate_ssp on the exported closed loop
   (Jacobi order, cosim.ssp) paired with the master on the same horizon.
 - Per-step split (cProfile of one FMU run over the first 60 s, fractions scaled to the
   unprofiled time per step of the full run):
@@ -56,8 +56,8 @@ def _per_step(stat: Stat, sc: Any) -> dict[str, Any]:
 
 
 def _laws(controllers_dir: Path, fmus: Path, sc: Any, controller: str) -> Any:
+    from maglev_lpv.cosim.fmi import parameter_starts
     from maglev_lpv.cosim.inprocess import control_law
-    from maglev_lpv.cosim.master import parameter_starts
     from maglev_lpv.design.artifacts import read_controller
 
     tables = {
@@ -138,8 +138,8 @@ def _slave_loop(
     n: int,
     h: float,
 ) -> None:
-    """One FMU alone stepped by cosim.master.Slave (instantiation and cleanup included)."""
-    from maglev_lpv.cosim.master import Slave
+    """One FMU alone stepped by cosim.fmi.Slave (instantiation and cleanup included)."""
+    from maglev_lpv.cosim.fmi import Slave
 
     s = Slave(path, inputs, outputs)
     try:
@@ -154,7 +154,7 @@ def _slave_loop(
 
 
 def vs_simulate_fmu(fmus: Path, repeats: int, stop_s: float = STOP_S) -> dict[str, Any]:
-    """fmpy.simulate_fmu on one FMU alone vs the same stepping with cosim.master.Slave."""
+    """fmpy.simulate_fmu on one FMU alone vs the same stepping with cosim.fmi.Slave."""
     from fmpy import simulate_fmu
 
     sc = ramp(stop_s)
@@ -194,7 +194,7 @@ def vs_simulate_fmu(fmus: Path, repeats: int, stop_s: float = STOP_S) -> dict[st
             "steps": n,
         }
         print(
-            f"    {model} alone: cosim.master.Slave {sa.median:6.2f} s, fmpy.simulate_fmu "
+            f"    {model} alone: cosim.fmi.Slave {sa.median:6.2f} s, fmpy.simulate_fmu "
             f"{sb.median:6.2f} s, ratio {sr.median:.3f}",
             flush=True,
         )
@@ -249,7 +249,7 @@ GROUPS = {
 
 def _own_category(func: tuple[str, int, str]) -> str | None:
     filename, _line, name = func
-    if filename.endswith("cosim/master.py"):
+    if filename.endswith(("cosim/master.py", "cosim/fmi.py", "cosim/stop.py")):
         return "fmi_ctypes" if name in ("set", "get", "step") else "master"
     if "maglev_rt_" in filename:
         return "slave"

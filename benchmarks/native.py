@@ -4,7 +4,7 @@ run, and the ecos command-line host on the native FMUs.
 
 Per-step split of the native run (µs per communication step):
 - FMI calls: the master's 8 calls per step (3 doStep, 2 setReal, 3 getReal) made with the
-  master's bound functions (cosim.master.Slave.set_real / do_step / get_real) in a bare loop:
+  master's bound functions (cosim.fmi.Slave.set_real / do_step / get_real) in a bare loop:
   no status checks, no bookkeeping;
 - of which FMI call overhead: the ctypes cost of those 8 calls, measured on a bound call that
   does no work in the FMU (getReal of one parameter); FMU code = FMI calls − overhead;

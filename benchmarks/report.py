@@ -181,7 +181,7 @@ def rows(res: dict[str, Any]) -> list[Row]:
         out.append(
             (
                 f"{m} alone",
-                "wall ratio cosim.master.Slave / fmpy.simulate_fmu",
+                "wall ratio cosim.fmi.Slave / fmpy.simulate_fmu",
                 med,
                 f"{spread}; Slave {d['master_slave']['median']:.2f} s, simulate_fmu "
                 f"{d['fmpy_simulate_fmu']['median']:.2f} s, {d['steps']} steps",

@@ -28,7 +28,8 @@ from fmpy.util import write_csv
 
 from ..interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
 from ..metadata import package_version
-from .master import CoSimulation, Slave
+from .fmi import Slave
+from .master import CoSimulation
 from .run import run_scenario
 from .scenario import SCENARIO_DIR, Scenario, load_scenario
 from .trajectory import Trajectory

@@ -4,24 +4,13 @@ controllers, an fmpy driver for one FMU, interop references and limits."""
 from __future__ import annotations
 
 import functools
-import shutil
-from ctypes import byref
 from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (
-    FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-    fmi2Real,
-    fmi2ValueReference,
-)
-from fmpy.logging import addLoggerProxy
+from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+from maglev_lpv.cosim.fmi import Instance
 from maglev_lpv.cosim.interop import SIGNALS, SignalAgreement
 from maglev_lpv.cosim.master import CoSimulation
 from maglev_lpv.cosim.scenario import SCENARIO_DIR, Scenario, load_scenario
@@ -86,30 +75,13 @@ def write_controllers(folder: Path, lpv: bool = True) -> Path:
     return folder
 
 
-class Fmu:
-    """One FMU instance driven through fmpy's FMI 2.0 API; log messages collected in .messages."""
+class Fmu(Instance):
+    """One FMU instance driven through fmpy's FMI 2.0 API; every log message (status, text)
+    collected in .messages (cosim.fmi.Instance)."""
 
     def __init__(self, path: Path, instance_name: str = "instance") -> None:
-        self.md = read_model_description(str(path))
-        self.unzipped = extract(str(path))
-        self.vars = {v.name: v for v in self.md.modelVariables}
-        self.messages: list[tuple[int, str]] = []
-        self._logger = fmi2CallbackLoggerTYPE(self._log)
-        self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = self._logger
-        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(self.callbacks))
-        self.fmu = FMU2Slave(
-            guid=self.md.guid,
-            unzipDirectory=self.unzipped,
-            modelIdentifier=self.md.coSimulation.modelIdentifier,
-            instanceName=instance_name,
-        )
-        self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
-
-    def _log(self, env: object, name: bytes, status: int, category: bytes, msg: bytes) -> None:
-        self.messages.append((status, msg.decode()))
+        super().__init__(path, instance_name, min_status=0, kept=None)
+        self.md, self.vars = self.description, self.variables
 
     def init(self, t0: float = 0.0, **start: float) -> Fmu:
         """setupExperiment, set start values, enter and exit initialization mode."""
@@ -166,8 +138,7 @@ class Fmu:
 
     def close(self) -> None:
         self.call("terminate")  # (refused by a native FMU a test already terminated)
-        self.fmu.freeInstance()
-        shutil.rmtree(self.unzipped, ignore_errors=True)
+        self.free()
 
 
 def ecos_available() -> bool:

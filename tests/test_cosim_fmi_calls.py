@@ -9,7 +9,8 @@ import dataclasses
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
-from maglev_lpv.cosim.master import CoSimulation, Slave
+from maglev_lpv.cosim.fmi import Slave
+from maglev_lpv.cosim.master import CoSimulation
 from maglev_lpv.cosim.scenario import Scenario
 from support import scenario
 

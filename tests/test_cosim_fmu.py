@@ -8,8 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from maglev_lpv.cosim.fmi import parameter_starts
 from maglev_lpv.cosim.inprocess import control_law, simulate_inprocess
-from maglev_lpv.cosim.master import CoSimulation, parameter_starts
+from maglev_lpv.cosim.master import CoSimulation
 from maglev_lpv.cosim.metrics import METRIC_KEYS
 from maglev_lpv.cosim.scenario import SCENARIO_DIR, load_scenario, parse_scenario
 from maglev_lpv.cosim.trajectory import COLUMNS

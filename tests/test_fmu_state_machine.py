@@ -126,7 +126,6 @@ def test_invalid_value_reference_spoils_only_its_own_value(fmus, kind, open_fmu)
     assert "getReal: value reference 999 is unknown: refused" in errors
     assert "setReal: value reference 999 is unknown: refused" in errors
     assert np.isfinite(f.get("theta"))
-    # (opened last: fmpy's logger proxy sends every FMU's messages to the newest logger)
     ref: Fmu = open_fmu(fmus["SlewReference"], "vr_bool").init()
     step = ref.vars["step"].valueReference  # a Boolean
     status, values = ref.get_real_status([step])

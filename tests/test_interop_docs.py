@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 import support as common
+from maglev_lpv.cosim.fmi import parameter_starts
 from maglev_lpv.cosim.interop import compare, read_ecos_csv
-from maglev_lpv.cosim.master import parameter_starts
 from maglev_lpv.cosim.scenario import SCENARIO_DIR
 
 

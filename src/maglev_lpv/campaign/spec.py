@@ -61,7 +61,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import norm
 
-from ..cosim.master import typed_parameter
+from ..cosim.fmi import typed_parameter
 from ..cosim.scenario import (
     PLANT_KEYS,
     REFERENCE_KEYS,

@@ -10,7 +10,7 @@ import math
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from ..cosim.master import parameter_starts
+from ..cosim.fmi import parameter_starts
 from ..cosim.run import Run
 from ..cosim.scenario import SCENARIO_DIR
 from ..design.plant import NOMINAL_PLANT
