@@ -19,9 +19,9 @@ from maglev_lpv.design.plant import NOMINAL_PLANT
 
 import maglev_lpv
 from maglev_lpv.campaign import execute
-from maglev_lpv.campaign.report import paper_high_scale
 from maglev_lpv.campaign.results import JOURNAL, TABLE, read_journal
 from maglev_lpv.campaign.spec import load_campaign, resolve_campaign
+from maglev_lpv.campaign.stats import paper_high_scale
 from maglev_lpv.cli import main
 
 SCENARIO = """controllers = ["lpv", "hinf_pointing"]
