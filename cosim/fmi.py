@@ -51,6 +51,16 @@ def parameter_starts(path: Path) -> dict[str, float | bool]:
     return out
 
 
+def model_variables(path: Path) -> dict:
+    """The variables of an FMU by name (fmpy ScalarVariable), from its modelDescription;
+    FmuError if the FMU is missing or broken."""
+    try:
+        md = read_model_description(str(path))
+    except Exception as e:  # a missing or broken FMU: fmpy raises many kinds
+        raise FmuError(f"{path}: cannot read its modelDescription ({e})") from None
+    return {v.name: v for v in md.modelVariables}
+
+
 def typed_parameter(
     variables: dict, fmu: str, name: str, value: float | int | bool | str
 ) -> float | int | bool | str:

@@ -42,7 +42,6 @@ import hashlib
 import json
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -50,6 +49,7 @@ import numpy as np
 
 from ..design.plant import MagLevPlant
 from ..errors import ParameterError, ScenarioError
+from ..fields import Fields, read_toml, shipped_or_path
 from ..interface import (
     CONTROLLER_FMUS,
     MAX_SENSOR_DELAY,
@@ -246,95 +246,38 @@ DEFAULTS = Scenario("defaults", ("lpv",))
 """A scenario with every default; the parser takes its defaults from here."""
 
 
-def fail(
-    source: str, key: str, value: object, allowed: str, error: type[Exception] = ScenarioError
-) -> None:
-    """Raise `error` naming the file, the key, the value and what is allowed."""
-    raise error(f"{source}: {key} = {value!r} is invalid: allowed {allowed}")
-
-
-def check_keys(
-    source: str,
-    section: str,
-    table: dict,
-    allowed: tuple[str, ...],
-    error: type[Exception] = ScenarioError,
-) -> None:
-    """Raise `error` for the first key of `table` (a [section] of the file) not in `allowed`."""
-    for key in table:
-        if key not in allowed:
-            where = f"[{section}] " if section else ""
-            raise error(
-                f"{source}: unknown key {where}{key!r}: allowed keys are {', '.join(allowed)}"
-            )
-
-
-def _number(source: str, key: str, value: object, positive: bool = False) -> float:
-    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or (positive and value <= 0):
-        fail(source, key, value, "a finite number > 0" if positive else "a finite number")
-    return float(value)
-
-
-def _number_or_bool(source: str, key: str, value: object) -> float | bool:
-    if isinstance(value, bool):
-        return value
-    ok = isinstance(value, int | float) and math.isfinite(value)
-    if not ok:
-        fail(source, key, value, "a finite number or true/false")
-    return float(value)
-
-
-def _bool(source: str, key: str, value: object) -> bool:
-    if not isinstance(value, bool):
-        fail(source, key, value, "true or false")
-    return value
-
-
-def _table(source: str, key: str, value: object) -> dict:
-    if not isinstance(value, dict):
-        fail(source, key, value, "a table")
-    return value
-
-
-def _integer(source: str, key: str, value: object, low: int, high: int) -> int:
-    if not (isinstance(value, int) and not isinstance(value, bool) and low <= value <= high):
-        fail(source, key, value, f"an integer in [{low}, {high}]")
-    return value
-
-
-def _sensor(source: str, d: dict) -> dict[str, float | int]:
-    check_keys(source, "sensor", d, SENSOR_KEYS)
+def _sensor(f: Fields, d: dict) -> dict[str, float | int]:
+    f.keys("sensor", d, SENSOR_KEYS)
     sensor: dict[str, float | int] = {}
     for key, value in d.items():
         if key == "seed":
-            sensor[key] = _integer(source, "sensor.seed", value, 0, MAX_SENSOR_SEED)
+            sensor[key] = f.integer("sensor.seed", value, 0, MAX_SENSOR_SEED)
         elif key == "delay_steps":
-            sensor[key] = _integer(source, "sensor.delay_steps", value, 0, MAX_SENSOR_DELAY)
+            sensor[key] = f.integer("sensor.delay_steps", value, 0, MAX_SENSOR_DELAY)
         else:
-            sensor[key] = x = _number(source, f"sensor.{key}", value)
+            sensor[key] = x = f.number(f"sensor.{key}", value)
             if key == "noise_deg" and x < 0:
-                fail(source, "sensor.noise_deg", x, "a finite number >= 0")
+                f.fail("sensor.noise_deg", x, "a finite number ≥ 0")
             if abs(x) > MAX_ANGLE_DEG:
-                fail(source, f"sensor.{key}", x, f"|{key}| <= {MAX_ANGLE_DEG:g}")
+                f.fail(f"sensor.{key}", x, f"|{key}| ≤ {MAX_ANGLE_DEG:g}")
     return sensor
 
 
-def _reference(source: str, d: dict) -> Reference:
-    check_keys(source, "reference", d, REFERENCE_KEYS)
+def _reference(f: Fields, d: dict) -> Reference:
+    f.keys("reference", d, REFERENCE_KEYS)
     profile = d.get("profile", Reference.profile)
     if profile not in PROFILES:
-        fail(source, "reference.profile", profile, " or ".join(repr(p) for p in PROFILES))
+        f.fail("reference.profile", profile, " or ".join(repr(p) for p in PROFILES))
     if "final_deg" not in d:
-        fail(source, "reference.final_deg", None, "a finite number (required)")
-    num = {k: _number(source, f"reference.{k}", d[k]) for k in REFERENCE_KEYS[1:] if k in d}
+        f.fail("reference.final_deg", None, "a finite number (required)")
+    num = {k: f.number(f"reference.{k}", d[k]) for k in REFERENCE_KEYS[1:] if k in d}
     for k in ("start_deg", "final_deg"):
         if abs(num.get(k, 0.0)) > MAX_ANGLE_DEG:
-            fail(source, f"reference.{k}", num[k], f"|{k}| <= {MAX_ANGLE_DEG:g}")
+            f.fail(f"reference.{k}", num[k], f"|{k}| ≤ {MAX_ANGLE_DEG:g}")
     if "rate_deg_s" in num:
-        _number(source, "reference.rate_deg_s", num["rate_deg_s"], positive=True)
+        f.number("reference.rate_deg_s", num["rate_deg_s"], positive=True)
     if num.get("start_time_s", 0.0) < 0:
-        fail(source, "reference.start_time_s", num["start_time_s"], "a finite number >= 0")
+        f.fail("reference.start_time_s", num["start_time_s"], "a finite number ≥ 0")
     default = Reference()
     return Reference(
         profile=profile,
@@ -358,49 +301,42 @@ def check_name(name: str, source: str) -> str:
 def parse_scenario(d: dict, name: str, source: str = "<scenario>") -> Scenario:
     """Validate a scenario given as a dict (parsed TOML); `source` names it in error messages."""
     check_name(name, source)
-    check_keys(source, "", d, TOP_KEYS)
-    controllers = d.get("controllers")
-    allowed = ", ".join(CONTROLLER_FMUS)
-    if not isinstance(controllers, list) or not controllers:
-        fail(source, "controllers", controllers, f"a non-empty list of {allowed}")
-    for c in controllers:
-        if not isinstance(c, str) or c not in CONTROLLER_FMUS:
-            fail(source, "controllers", c, f"a non-empty list of {allowed}")
-    if len(set(controllers)) < len(controllers):
-        fail(source, "controllers", controllers, "each controller once")
-    stop = _number(source, "stop_time_s", d.get("stop_time_s", DEFAULTS.stop_time), positive=True)
-    step = _number(source, "step_s", d.get("step_s", DEFAULTS.step), positive=True)
+    f = Fields(source, ScenarioError)
+    f.keys("", d, TOP_KEYS)
+    controllers = f.subset(
+        "controllers", d.get("controllers"), tuple(CONTROLLER_FMUS), "controller"
+    )
+    stop = f.number("stop_time_s", d.get("stop_time_s", DEFAULTS.stop_time), positive=True)
+    step = f.number("step_s", d.get("step_s", DEFAULTS.step), positive=True)
     if step > stop or abs(stop / step - round(stop / step)) > 1e-9 * stop / step:
-        fail(source, "step_s", step, f"a divisor of stop_time_s = {stop} that is <= it")
+        f.fail("step_s", step, f"a divisor of stop_time_s = {stop} that is ≤ it")
     if stop / step > MAX_STEPS:
-        fail(
-            source,
+        f.fail(
             "stop_time_s",
             stop,
             f"at most {MAX_STEPS:.0e} steps of step_s = {step} "
             f"(a run keeps {MAX_STEPS * 64 / 2**20:.0f} MiB of signals)",
         )
-    reference = _reference(source, _table(source, "reference", d.get("reference")))
-    plant = _table(source, "plant", d.get("plant", {}))
-    check_keys(source, "plant", plant, PLANT_KEYS)
-    plant = {k: _number(source, f"plant.{k}", v) for k, v in plant.items()}
+    reference = _reference(f, f.table("reference", d.get("reference")))
+    plant = f.table("plant", d.get("plant", {}))
+    f.keys("plant", plant, PLANT_KEYS)
+    plant = {k: f.number(f"plant.{k}", v) for k, v in plant.items()}
     for key, limit in (("theta0", math.radians(MAX_ANGLE_DEG)), ("omega0", MAX_RATE_RAD_S)):
         if abs(plant.get(key, 0.0)) > limit:
-            fail(source, f"plant.{key}", plant[key], f"|{key}| <= {limit:g} (SI)")
-    sensor = _sensor(source, _table(source, "sensor", d.get("sensor", {})))
-    params = _table(source, "controller_parameters", d.get("controller_parameters", {}))
-    check_keys(source, "controller_parameters", params, tuple(CONTROLLER_FMUS))
+            f.fail(f"plant.{key}", plant[key], f"|{key}| ≤ {limit:g} (SI)")
+    sensor = _sensor(f, f.table("sensor", d.get("sensor", {})))
+    params = f.table("controller_parameters", d.get("controller_parameters", {}))
+    f.keys("controller_parameters", params, tuple(CONTROLLER_FMUS))
     params = {
         c: {
-            k: _number_or_bool(source, f"controller_parameters.{c}.{k}", v)
-            for k, v in _table(source, f"controller_parameters.{c}", p).items()
+            k: f.number_or_bool(f"controller_parameters.{c}.{k}", v)
+            for k, v in f.table(f"controller_parameters.{c}", p).items()
         }
         for c, p in params.items()
     }
     for c in params:
         if c not in controllers:
-            fail(
-                source,
+            f.fail(
                 f"controller_parameters.{c}",
                 params[c],
                 f"parameters of the controllers the scenario runs ({', '.join(controllers)})",
@@ -414,7 +350,7 @@ def parse_scenario(d: dict, name: str, source: str = "<scenario>") -> Scenario:
         plant=plant,
         sensor=sensor,
         controller_parameters=params,
-        anti_windup=_bool(source, "anti_windup", d.get("anti_windup", DEFAULTS.anti_windup)),
+        anti_windup=f.boolean("anti_windup", d.get("anti_windup", DEFAULTS.anti_windup)),
         description=str(d.get("description", "")),
     )
     try:
@@ -422,42 +358,6 @@ def parse_scenario(d: dict, name: str, source: str = "<scenario>") -> Scenario:
     except ParameterError as e:
         raise ScenarioError(f"{source}: plant.{e}") from None
     return scenario
-
-
-def read_toml(
-    path: Path, what: str = "scenario", error: type[Exception] = ScenarioError
-) -> tuple[dict, bytes]:
-    """(parsed TOML, the file's bytes) of a `what` file; `error` naming the path if it is
-    missing, not UTF-8 or not TOML."""
-    path = Path(path)
-    if not path.is_file():
-        raise error(f"{path}: {what} file not found")
-    raw = path.read_bytes()
-    try:
-        return tomllib.loads(raw.decode("utf-8")), raw
-    except UnicodeDecodeError as e:
-        raise error(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
-    except tomllib.TOMLDecodeError as e:
-        raise error(f"{path}: not valid TOML: {e}") from None
-
-
-def shipped_or_path(
-    name: str | Path,
-    folder: Path,
-    what: str = "scenario",
-    error: type[Exception] = ScenarioError,
-) -> Path:
-    """The file of a shipped `what` (a name without .toml, from `folder`) or the path given."""
-    path = Path(name)
-    if path.suffix != ".toml" and path.name == str(name):
-        shipped = folder / f"{name}.toml"
-        if not shipped.is_file():
-            names = ", ".join(sorted(p.stem for p in folder.glob("*.toml")))
-            raise error(
-                f"no shipped {what} {str(name)!r}: allowed {names} or the path of a .toml file"
-            )
-        return shipped
-    return path
 
 
 def load_scenario(path: Path) -> Scenario:

@@ -34,7 +34,8 @@ from ..cosim.run import run_one
 from ..cosim.scenario import Scenario
 from ..errors import CampaignError
 from .results import BAND_KEY, FAILED, OK
-from .spec import Sample, Success
+from .samples import Sample
+from .spec import Success
 
 log = logging.getLogger(__name__)
 

@@ -50,9 +50,7 @@ runs every sample (with the same noise seed: common random numbers).
 from __future__ import annotations
 
 import dataclasses
-import functools
 import hashlib
-import itertools
 import json
 import math
 from dataclasses import dataclass
@@ -61,21 +59,21 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import norm
 
-from ..cosim.fmi import typed_parameter
-from ..cosim.scenario import (
-    PLANT_KEYS,
-    REFERENCE_KEYS,
-    SENSOR_KEYS,
-    Scenario,
-    check_keys,
-    fail,
-    parse_scenario,
-    read_toml,
-    resolve_scenario,
-    shipped_or_path,
+from ..cosim.scenario import Scenario, parse_scenario, resolve_scenario
+from ..errors import CampaignError, ScenarioError
+from ..fields import Fields, read_toml, shipped_or_path
+from ..interface import CONTROLLER_FMUS
+from .parameters import AUTHORITY, ParameterName
+from .samples import (
+    KINDS,
+    NOISE,
+    SEED,
+    Distribution,
+    Sample,
+    check_fmu_parameters,
+    sample_scenario,
+    sample_table,
 )
-from ..errors import CampaignError, FmuError, ScenarioError
-from ..interface import CONTROLLER_FMUS, MAX_SENSOR_SEED, SENSOR_PARAMETERS
 
 CAMPAIGN_DIR = Path(__file__).parent / "campaigns"
 """The shipped campaign files."""
@@ -91,200 +89,89 @@ TOP_KEYS = (
     "parameters",
 )
 SUCCESS_KEYS = ("band_deg", "by_s", "max_overshoot_deg")
-GRID, RANDOM = ("grid",), ("uniform", "log_uniform", "normal", "choice")
-KINDS = GRID + RANDOM
 DISTRIBUTION_KEYS = (*KINDS, "min", "max")
-SCENARIO_PARAMETERS = ("stop_time_s", "step_s", "anti_windup")
-AUTHORITY = "thruster_authority"
-NOISE, SEED = "sensor.noise_deg", "sensor.seed"
-SENSOR_FMU = dict(zip(SENSOR_KEYS, SENSOR_PARAMETERS, strict=True))  # [sensor] key → FMU name
 MAX_RUNS = 1_000_000
 MAX_SEED = 2**63 - 1
 
 
-_fail = functools.partial(fail, error=CampaignError)
-_check_keys = functools.partial(check_keys, error=CampaignError)
-
-
-def _real(source: str, key: str, value: object) -> float:
-    if not (isinstance(value, int | float) and not isinstance(value, bool)):
-        _fail(source, key, value, "a finite number")
-    if not math.isfinite(value):
-        _fail(source, key, value, "a finite number")
-    return float(value)
-
-
-def _integer(source: str, key: str, value: object, low: int, high: int) -> int:
-    if not (isinstance(value, int) and not isinstance(value, bool) and low <= value <= high):
-        _fail(source, key, value, f"an integer {low} ≤ {key} ≤ {high}")
-    return value
-
-
-@dataclass(frozen=True)
-class Distribution:
-    """How one parameter varies: `kind` in KINDS; `values` the grid or choice values, or the two
-    numbers of uniform/log_uniform (low, high) and normal (mean, standard deviation); normal is
-    truncated to [low, high]."""
-
-    name: str
-    kind: str
-    values: tuple
-    low: float = -math.inf
-    high: float = math.inf
-
-    @property
-    def is_grid(self) -> bool:
-        return self.kind in GRID
-
-    @property
-    def dtype(self) -> type:
-        """float, int, bool or str: the type of every value it gives."""
-        return type(self.values[0]) if self.kind in ("grid", "choice") else float
-
-    def possible(self) -> tuple:
-        """Values to check against an FMU before any run: every grid/choice value, or the
-        ends of the range."""
-        if self.kind in ("grid", "choice"):
-            return self.values
-        if self.kind == "normal":
-            return tuple(v for v in (self.low, self.high, self.values[0]) if math.isfinite(v))
-        return self.values
-
-    def draw(self, rng: np.random.Generator) -> object:
-        """One random value (not for grids)."""
-        a, *rest = self.values
-        if self.kind == "choice":
-            return self.values[int(rng.integers(len(self.values)))]
-        if self.kind == "uniform":
-            return float(rng.uniform(a, rest[0]))
-        if self.kind == "log_uniform":
-            return float(math.exp(rng.uniform(math.log(a), math.log(rest[0]))))
-        lo, hi = norm.cdf((self.low - a) / rest[0]), norm.cdf((self.high - a) / rest[0])
-        return float(a + rest[0] * norm.ppf(rng.uniform(lo, hi)))
-
-
-def _values(source: str, key: str, value: object) -> tuple:
+def _values(f: Fields, key: str, value: object) -> tuple:
     """A non-empty list of integers, numbers (floats if any is one), booleans or strings."""
     if not (isinstance(value, list) and value):
-        _fail(source, key, value, "a non-empty list of numbers, true/false or strings")
+        f.fail(key, value, "a non-empty list of numbers, true/false or strings")
     kinds = {
         float if isinstance(v, int | float) and not isinstance(v, bool) else type(v) for v in value
     }
     if len(kinds) > 1 or not kinds <= {float, bool, str}:
-        _fail(source, key, value, "values of one kind (numbers, true/false or strings)")
+        f.fail(key, value, "values of one kind (numbers, true/false or strings)")
     if kinds == {float}:
-        values = tuple(_real(source, key, v) for v in value)
+        values = tuple(f.number(key, v) for v in value)
         return tuple(int(v) for v in value) if all(isinstance(v, int) for v in value) else values
     return tuple(value)
 
 
-def _pair(source: str, key: str, value: object) -> tuple[float, float]:
+def _pair(f: Fields, key: str, value: object) -> tuple[float, float]:
     if not (isinstance(value, list) and len(value) == 2):
-        _fail(source, key, value, "two numbers [a, b]")
-    return _real(source, key, value[0]), _real(source, key, value[1])
+        f.fail(key, value, "two numbers [a, b]")
+    return f.number(key, value[0]), f.number(key, value[1])
 
 
-def parse_distribution(source: str, name: str, d: dict) -> Distribution:
+def parse_distribution(f: Fields, name: ParameterName, d: dict) -> Distribution:
     """One [parameters] entry; `name` the parameter (for messages: parameters.<name>)."""
     key = f"parameters.{name}"
-    _check_keys(source, key, d, DISTRIBUTION_KEYS)
+    f.keys(key, d, DISTRIBUTION_KEYS)
     kinds = [k for k in KINDS if k in d]
     if len(kinds) != 1:
-        _fail(source, key, d, f"exactly one of {', '.join(KINDS)}")
+        f.fail(key, d, f"exactly one of {', '.join(KINDS)}")
     kind = kinds[0]
     value, where = d[kind], f"{key}.{kind}"
-    bounds = {b: _real(source, f"{key}.{b}", d[b]) for b in ("min", "max") if b in d}
+    bounds = {b: f.number(f"{key}.{b}", d[b]) for b in ("min", "max") if b in d}
     if bounds and kind != "normal":
-        _fail(source, f"{key}.{next(iter(bounds))}", bounds, "min/max only with normal")
+        f.fail(f"{key}.{next(iter(bounds))}", bounds, "min/max only with normal")
     if kind == "grid" and isinstance(value, dict):
-        _check_keys(source, where, value, ("start", "stop", "count"))
+        f.keys(where, value, ("start", "stop", "count"))
         if set(value) != {"start", "stop", "count"}:
-            _fail(source, where, value, "{ start = a, stop = b, count = n } or a list")
-        start, stop = (_real(source, f"{where}.{k}", value[k]) for k in ("start", "stop"))
-        count = _integer(source, f"{where}.count", value["count"], 2, MAX_RUNS)
+            f.fail(where, value, "{ start = a, stop = b, count = n } or a list")
+        start, stop = (f.number(f"{where}.{k}", value[k]) for k in ("start", "stop"))
+        count = f.integer(f"{where}.count", value["count"], 2, MAX_RUNS)
         values = tuple(float(v) for v in np.linspace(start, stop, count))
     elif kind in ("grid", "choice"):
-        values = _values(source, where, value)
+        values = _values(f, where, value)
     else:
-        values = _pair(source, where, value)
+        values = _pair(f, where, value)
         a, b = values
         if kind == "uniform" and not a < b:
-            _fail(source, where, list(values), "[low, high] with low < high")
+            f.fail(where, list(values), "[low, high] with low < high")
         if kind == "log_uniform" and not 0 < a < b:
-            _fail(source, where, list(values), "[low, high] with 0 < low < high")
+            f.fail(where, list(values), "[low, high] with 0 < low < high")
         if kind == "normal" and not b > 0:
-            _fail(source, where, list(values), "[mean, std] with std > 0")
+            f.fail(where, list(values), "[mean, std] with std > 0")
     low, high = bounds.get("min", -math.inf), bounds.get("max", math.inf)
     if kind == "normal":
         mean, std = values
         if not low < high:
-            _fail(source, f"{key}.max", high, f"> min = {low}")
+            f.fail(f"{key}.max", high, f"> min = {low}")
         if norm.cdf((high - mean) / std) - norm.cdf((low - mean) / std) < 1e-6:
-            _fail(source, key, d, "min/max that keep more than 1e-6 of the normal distribution")
+            f.fail(key, d, "min/max that keep more than 1e-6 of the normal distribution")
     return Distribution(name, kind, values, low, high)
 
 
-def _flatten(source: str, table: dict, prefix: str = "") -> dict[str, dict]:
+def _flatten(f: Fields, table: dict, prefix: str = "") -> dict[str, dict]:
     """[parameters] as {dotted name: distribution table}: a table with a distribution kind is
     an entry, any other table a level of the name (TOML's dotted keys)."""
     out: dict[str, dict] = {}
     for key, value in table.items():
         name = f"{prefix}{key}"
         if not isinstance(value, dict):
-            _fail(source, f"parameters.{name}", value, f"a table with one of {', '.join(KINDS)}")
+            f.fail(f"parameters.{name}", value, f"a table with one of {', '.join(KINDS)}")
         if any(k in value for k in KINDS) or not any(isinstance(v, dict) for v in value.values()):
             entries = {name: value}  # a distribution (parse_distribution names a wrong key)
         else:
-            entries = _flatten(source, value, f"{name}.")
+            entries = _flatten(f, value, f"{name}.")
         for dotted, entry in entries.items():
             if dotted in out:  # "plant.J" (quoted) and plant.J (dotted): two TOML keys, one name
-                _fail(
-                    source, f"parameters.{dotted}", entry, "one entry per parameter (given twice)"
-                )
+                f.fail(f"parameters.{dotted}", entry, "one entry per parameter (given twice)")
             out[dotted] = entry
     return out
-
-
-def _targets(name: str, controllers: tuple[str, ...]) -> set[str]:
-    """What the parameter `name` sets: scenario keys and controller FMU parameters
-    (controller/FMU parameter), to find two parameters that set the same thing."""
-    group, _, key = name.partition(".")
-    if name == AUTHORITY:
-        return {"plant.tau_max"}
-    if name == "anti_windup" or group == "controllers":
-        return {f"{c}/{key or name}" for c in controllers}
-    if group == "controller_parameters":
-        c, _, key = key.partition(".")
-        return {f"{c}/{key}"}
-    if group == "sensor":
-        return {name, *(f"{c}/{SENSOR_FMU[key]}" for c in controllers)}
-    return {name}
-
-
-def _check_name(source: str, name: str, controllers: tuple[str, ...]) -> None:
-    group, _, rest = name.partition(".")
-    ok = (
-        name in (*SCENARIO_PARAMETERS, AUTHORITY)
-        or (group == "reference" and rest in REFERENCE_KEYS)
-        or (group == "plant" and rest in PLANT_KEYS)
-        or (group == "sensor" and rest in SENSOR_KEYS)
-        or (group == "controllers" and rest and "." not in rest)
-        or (
-            group == "controller_parameters"
-            and rest.partition(".")[0] in controllers
-            and rest.partition(".")[2]
-            and "." not in rest.partition(".")[2]
-        )
-    )
-    if not ok:
-        allowed = (
-            f"{', '.join((*SCENARIO_PARAMETERS, AUTHORITY))}, "
-            f"reference.<{'|'.join(REFERENCE_KEYS)}>, plant.<{'|'.join(PLANT_KEYS)}>, "
-            f"sensor.<{'|'.join(SENSOR_KEYS)}>, "
-            "controllers.<controller FMU parameter>, "
-            f"controller_parameters.<{'|'.join(controllers)}>.<FMU parameter>"
-        )
-        raise CampaignError(f"{source}: unknown parameter {name!r}: allowed {allowed}")
 
 
 @dataclass(frozen=True)
@@ -311,22 +198,13 @@ class Success:
         return f"inside {self.band_deg:g}° of θ_final from {by} on{extra}, and no failure"
 
 
-def _success(source: str, d: dict) -> Success:
-    _check_keys(source, "success", d, SUCCESS_KEYS)
-    got = {k: _real(source, f"success.{k}", v) for k, v in d.items()}
+def _success(f: Fields, d: dict) -> Success:
+    f.keys("success", d, SUCCESS_KEYS)
+    got = {k: f.number(f"success.{k}", v) for k, v in d.items()}
     for k, v in got.items():
         if not v > 0:
-            _fail(source, f"success.{k}", v, "a finite number > 0")
+            f.fail(f"success.{k}", v, "a finite number > 0")
     return Success(**got)
-
-
-@dataclass(frozen=True)
-class Sample:
-    """One row of the sample table: its index, a value per parameter and the noise seed."""
-
-    index: int
-    values: dict[str, object]
-    sensor_seed: int
 
 
 @dataclass(frozen=True)
@@ -370,18 +248,7 @@ class Campaign:
 
     def sample_table(self) -> list[Sample]:
         """Every sample, in index order (see the module docstring)."""
-        grid = self.grid
-        points = itertools.product(*(p.values for p in grid))
-        table = []
-        for g, point in enumerate(points):
-            for r in range(self.samples):
-                i = g * self.samples + r
-                rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(i,)))
-                values = {p.name: v for p, v in zip(grid, point, strict=True)}
-                values |= {p.name: p.draw(rng) for p in self.random}
-                state = np.random.SeedSequence(self.seed, spawn_key=(i, 1)).generate_state(1)
-                table.append(Sample(i, values, int(state[0]) & MAX_SENSOR_SEED))
-        return table
+        return sample_table(self.grid, self.random, self.samples, self.seed)
 
     def table_sha256(self) -> str:
         """SHA-256 of the sample table (what a rerun into the same folder must reproduce)."""
@@ -390,42 +257,21 @@ class Campaign:
 
     def scenario(self, sample: Sample) -> Scenario:
         """The scenario of `sample` (all its controllers), validated like a scenario file."""
-        plant: dict[str, object] = {}
-        reference: dict[str, object] = {}
-        sensor: dict[str, object] = {"seed": sample.sensor_seed} if self.noisy else {}
-        own: dict[str, dict[str, object]] = {c: {} for c in self.controllers}
-        top: dict[str, object] = {}
-        for name, value in sample.values.items():
-            group, _, key = name.partition(".")
-            if group == "plant":
-                plant[key] = value
-            elif group == "reference":
-                reference[key] = value
-            elif group == "sensor":
-                sensor[key] = value
-            elif group == "controllers":
-                for c in self.controllers:
-                    own[c][key] = value
-            elif group == "controller_parameters":
-                c, _, key = key.partition(".")
-                own[c][key] = value
-            elif name != AUTHORITY:
-                top[name] = value
-        if AUTHORITY in sample.values:
-            nominal = self.base.plant_model().tau_max
-            plant["tau_max"] = float(sample.values[AUTHORITY]) * nominal
-            for c in self.controllers:
-                own[c].setdefault("tau_max", self.base.controller_fmu_parameters(c)["tau_max"])
-        return self.base.with_overrides(
-            plant=plant, reference=reference, sensor=sensor, controller_parameters=own, **top
-        )
+        return sample_scenario(self.base, self.controllers, self.parameters, sample, self.noisy)
 
     def check(self, fmus: Path | None = None) -> list[tuple[Sample, Scenario]]:
         """Every sample with its scenario, each validated (and, with `fmus`, every controller
         FMU parameter checked against the controller FMUs' modelDescription); CampaignError
         naming the sample and the key otherwise. Runs nothing."""
         if fmus is not None:
-            self._check_fmu_parameters(Path(fmus))
+            check_fmu_parameters(
+                self.source,
+                Path(fmus),
+                self.controllers,
+                self.parameters,
+                self.base.sensor,
+                self.noisy,
+            )
         out = []
         for sample in self.sample_table():
             try:
@@ -437,8 +283,7 @@ class Campaign:
                 ) from None
             by = self.success.by_s
             if by is not None and by > scenario.stop_time:
-                _fail(
-                    self.source,
+                Fields(self.source, CampaignError).fail(
                     "success.by_s",
                     by,
                     f"≤ the stop time of every run (sample {sample.index}: "
@@ -447,71 +292,30 @@ class Campaign:
             out.append((sample, scenario))
         return out
 
-    def _check_fmu_parameters(self, fmus: Path) -> None:
-        from fmpy import read_model_description
-
-        variables = {}
-        for c in self.controllers:
-            path = fmus / f"{CONTROLLER_FMUS[c]}.fmu"
-            try:
-                md = read_model_description(str(path))
-            except Exception as e:  # a missing or broken FMU: fmpy raises many kinds
-                raise FmuError(f"{path}: cannot read its modelDescription ({e})") from None
-            variables[c] = {v.name: v for v in md.modelVariables}
-        sensor = {*(p.name for p in self.parameters), *(f"sensor.{k}" for k in self.base.sensor)}
-        checks = [(p.name, p.possible()) for p in self.parameters]
-        checks += [(name, ()) for name in sorted(sensor) if name.startswith("sensor.")]
-        if self.noisy:
-            checks.append((SEED, ()))
-        for name, values in checks:
-            group, _, key = name.partition(".")
-            if group == "sensor":  # the FMUs must have the sensor model (values: the scenario)
-                targets, values = [(c, SENSOR_FMU[key]) for c in self.controllers], (0,)
-            elif group == "controllers":
-                targets = [(c, key) for c in self.controllers]
-            elif group == "controller_parameters":
-                c, _, key = key.partition(".")
-                targets = [(c, key)]
-            else:
-                continue
-            for c, key in targets:
-                for value in values:
-                    try:
-                        typed_parameter(variables[c], f"{CONTROLLER_FMUS[c]}.fmu", key, value)
-                    except FmuError as e:
-                        hint = " (FMUs without the sensor model: rebuild them)" * (
-                            group == "sensor"
-                        )
-                        raise CampaignError(f"{self.source}: {name}: {e}{hint}") from None
-
 
 def parse_campaign(d: dict, name: str, source: str = "<campaign>", root: Path = Path()) -> Campaign:
     """Validate a campaign given as a dict (parsed TOML); `source` names it in messages, `root`
     is the folder a relative scenario path starts from."""
-    _check_keys(source, "", d, TOP_KEYS)
+    f = Fields(source, CampaignError)
+    f.keys("", d, TOP_KEYS)
     if "scenario" not in d:
-        _fail(source, "scenario", None, "a shipped scenario name or a .toml path (required)")
+        f.fail("scenario", None, "a shipped scenario name or a .toml path (required)")
     ref = d["scenario"]
     if not isinstance(ref, str):
-        _fail(source, "scenario", ref, "a shipped scenario name or a .toml path")
+        f.fail("scenario", ref, "a shipped scenario name or a .toml path")
     try:
         base = resolve_scenario(root / ref if ref.endswith(".toml") else ref)
     except ScenarioError as e:
         raise CampaignError(f"{source}: scenario: {e}") from None
-    controllers = d.get("controllers", list(base.controllers))
-    allowed = ", ".join(CONTROLLER_FMUS)
-    if not (isinstance(controllers, list) and controllers):
-        _fail(source, "controllers", controllers, f"a non-empty list of {allowed}")
-    if not all(isinstance(c, str) and c in CONTROLLER_FMUS for c in controllers):
-        _fail(source, "controllers", controllers, f"a non-empty list of {allowed}")
-    if len(set(controllers)) < len(controllers):
-        _fail(source, "controllers", controllers, "each controller once")
-    controllers = tuple(controllers)
-    overrides = d.get("overrides", {})
-    if not isinstance(overrides, dict):
-        _fail(source, "overrides", overrides, "a table of scenario-file keys")
+    controllers = f.subset(
+        "controllers",
+        d.get("controllers", list(base.controllers)),
+        tuple(CONTROLLER_FMUS),
+        "controller",
+    )
+    overrides = f.table("overrides", d.get("overrides", {}), "a table of scenario-file keys")
     if "controllers" in overrides:
-        _fail(source, "overrides.controllers", overrides["controllers"], "the key controllers")
+        f.fail("overrides.controllers", overrides["controllers"], "the key controllers")
     table = base.to_toml()
     table["controller_parameters"] = {
         c: p for c, p in table["controller_parameters"].items() if c in controllers
@@ -523,33 +327,33 @@ def parse_campaign(d: dict, name: str, source: str = "<campaign>", root: Path = 
         raise CampaignError(f"{source}: overrides: {str(e).split(': ', 1)[-1]}") from None
     params = d.get("parameters")
     if not isinstance(params, dict) or not params:
-        _fail(source, "parameters", params, "a non-empty table of name = distribution")
+        f.fail("parameters", params, "a non-empty table of name = distribution")
     parameters = []
-    set_by: dict[str, str] = {}  # target (see _targets) -> the parameter that sets it
-    for pname, entry in _flatten(source, params).items():
-        _check_name(source, pname, controllers)
-        for target in sorted(_targets(pname, controllers)):
+    set_by: dict[str, str] = {}  # target (ParameterName.targets) -> the parameter that sets it
+    for pname, entry in _flatten(f, params).items():
+        try:
+            parameter = ParameterName.parse(pname, controllers)
+        except CampaignError as e:
+            raise CampaignError(f"{source}: {e}") from None
+        for target in sorted(parameter.targets(controllers)):
             if target in set_by:
-                _fail(
-                    source,
+                f.fail(
                     f"parameters.{pname}",
                     entry,
                     f"a parameter no other one sets (parameters.{set_by[target]} sets {target})",
                 )
             set_by[target] = pname
-        dist = parse_distribution(source, pname, entry)
+        dist = parse_distribution(f, parameter, entry)
         if pname == AUTHORITY and not all(
             isinstance(v, float) and v > 0 for v in (*dist.possible(), dist.low) if v != -math.inf
         ):
-            _fail(source, f"parameters.{pname}", entry, "factors > 0 (normal: with min > 0)")
+            f.fail(f"parameters.{pname}", entry, "factors > 0 (normal: with min > 0)")
         parameters.append(dist)
-    samples = _integer(source, "samples", d.get("samples", 1), 1, MAX_RUNS)
+    samples = f.integer("samples", d.get("samples", 1), 1, MAX_RUNS)
     if samples > 1 and all(p.is_grid for p in parameters):
-        _fail(source, "samples", samples, "1 when no parameter is random (grids only)")
-    seed = _integer(source, "seed", d.get("seed", 0), 0, MAX_SEED)
-    if not isinstance(d.get("success", {}), dict):
-        _fail(source, "success", d["success"], "a table")
-    success = _success(source, d.get("success", {}))
+        f.fail("samples", samples, "1 when no parameter is random (grids only)")
+    seed = f.integer("seed", d.get("seed", 0), 0, MAX_SEED)
+    success = _success(f, f.table("success", d.get("success", {})))
     campaign = Campaign(
         name=name,
         base=base,
@@ -562,7 +366,7 @@ def parse_campaign(d: dict, name: str, source: str = "<campaign>", root: Path = 
         source=source,
     )
     if campaign.n_runs > MAX_RUNS:
-        _fail(source, "samples", samples, f"at most {MAX_RUNS} runs in all ({campaign.n_runs})")
+        f.fail("samples", samples, f"at most {MAX_RUNS} runs in all ({campaign.n_runs})")
     return campaign
 
 

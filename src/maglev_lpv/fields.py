@@ -1,0 +1,114 @@
+"""The fields of the TOML input files (scenarios, campaigns): reading a file and checking its
+values, with one message style: "<file>: <key> = <value> is invalid: allowed <what>" and
+"<file>: unknown key [<table>] <key>: allowed keys are ..."."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NoReturn
+
+from .errors import ScenarioError
+
+
+@dataclass(frozen=True)
+class Fields:
+    """The checks of one file's fields: `source` names the file in the messages, `error` (a
+    MaglevError) is what they raise."""
+
+    source: str
+    error: type[Exception]
+
+    def fail(self, key: str, value: object, allowed: str) -> NoReturn:
+        """Raise `error` naming the file, the key, the value and what is allowed."""
+        raise self.error(f"{self.source}: {key} = {value!r} is invalid: allowed {allowed}")
+
+    def keys(self, section: str, table: dict, allowed: tuple[str, ...]) -> None:
+        """Raise `error` for the first key of `table` (a [section] of the file) not in
+        `allowed`."""
+        for key in table:
+            if key not in allowed:
+                where = f"[{section}] " if section else ""
+                raise self.error(
+                    f"{self.source}: unknown key {where}{key!r}: allowed keys are "
+                    f"{', '.join(allowed)}"
+                )
+
+    def number(self, key: str, value: object, positive: bool = False) -> float:
+        """A finite number (> 0 if `positive`) as a float."""
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        if not ok or (positive and value <= 0):
+            self.fail(key, value, "a finite number > 0" if positive else "a finite number")
+        return float(value)
+
+    def number_or_bool(self, key: str, value: object) -> float | bool:
+        """true/false, or a finite number as a float."""
+        if isinstance(value, bool):
+            return value
+        if not (isinstance(value, int | float) and math.isfinite(value)):
+            self.fail(key, value, "a finite number or true/false")
+        return float(value)
+
+    def boolean(self, key: str, value: object) -> bool:
+        if not isinstance(value, bool):
+            self.fail(key, value, "true or false")
+        return value
+
+    def integer(self, key: str, value: object, low: int, high: int) -> int:
+        """An integer low ≤ value ≤ high (not a boolean, not a float)."""
+        if not (isinstance(value, int) and not isinstance(value, bool) and low <= value <= high):
+            self.fail(key, value, f"an integer in [{low}, {high}]")
+        return value
+
+    def subset(
+        self, key: str, value: object, allowed: tuple[str, ...], what: str = "name"
+    ) -> tuple[str, ...]:
+        """A non-empty list of names from `allowed` (each a `what`), each once."""
+        if not (isinstance(value, list) and value and all(v in allowed for v in value)):
+            self.fail(key, value, f"a non-empty list of {', '.join(allowed)}")
+        if len(set(value)) < len(value):
+            self.fail(key, value, f"each {what} once")
+        return tuple(value)
+
+    def table(self, key: str, value: object, allowed: str = "a table") -> dict:
+        if not isinstance(value, dict):
+            self.fail(key, value, allowed)
+        return value
+
+
+def read_toml(
+    path: Path, what: str = "scenario", error: type[Exception] = ScenarioError
+) -> tuple[dict, bytes]:
+    """(parsed TOML, the file's bytes) of a `what` file; `error` naming the path if it is
+    missing, not UTF-8 or not TOML."""
+    path = Path(path)
+    if not path.is_file():
+        raise error(f"{path}: {what} file not found")
+    raw = path.read_bytes()
+    try:
+        return tomllib.loads(raw.decode("utf-8")), raw
+    except UnicodeDecodeError as e:
+        raise error(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{path}: not valid TOML: {e}") from None
+
+
+def shipped_or_path(
+    name: str | Path,
+    folder: Path,
+    what: str = "scenario",
+    error: type[Exception] = ScenarioError,
+) -> Path:
+    """The file of a shipped `what` (a name without .toml, from `folder`) or the path given."""
+    path = Path(name)
+    if path.suffix != ".toml" and path.name == str(name):
+        shipped = folder / f"{name}.toml"
+        if not shipped.is_file():
+            names = ", ".join(sorted(p.stem for p in folder.glob("*.toml")))
+            raise error(
+                f"no shipped {what} {str(name)!r}: allowed {names} or the path of a .toml file"
+            )
+        return shipped
+    return path
