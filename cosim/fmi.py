@@ -137,6 +137,18 @@ class Instance:
         if status >= self.min_status and message:
             self.messages.append((status, message.decode("utf-8", "replace").replace("%%", "%")))
 
+    def set_value(self, name: str, value: float | int | bool | str) -> None:
+        """Set the variable `name` with fmpy's checked setter of its type."""
+        v = self.variables[name]
+        setter = {
+            "Real": self.fmu.setReal,
+            "Integer": self.fmu.setInteger,
+            "Enumeration": self.fmu.setInteger,
+            "Boolean": self.fmu.setBoolean,
+            "String": self.fmu.setString,
+        }[v.type]
+        setter([v.valueReference], [value])
+
     def free(self) -> None:
         """Free the instance and delete the extracted files."""
         try:
@@ -241,15 +253,7 @@ class Slave(Instance):
             self.fmu.reset()
         self._fresh = False
         for name, value in values.items():
-            v = self.variables[name]
-            setter = {
-                "Real": self.fmu.setReal,
-                "Integer": self.fmu.setInteger,
-                "Enumeration": self.fmu.setInteger,
-                "Boolean": self.fmu.setBoolean,
-                "String": self.fmu.setString,
-            }[v.type]
-            setter([v.valueReference], [value])
+            self.set_value(name, value)
         self.fmu.setupExperiment(startTime=0.0)
         self.fmu.enterInitializationMode()
         if inputs:  # fmpy's checked calls (once per run)

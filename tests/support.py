@@ -93,13 +93,7 @@ class Fmu(Instance):
 
     def set(self, **values: float | bool | int) -> None:
         for name, value in values.items():
-            v = self.vars[name]
-            setter = {
-                "Real": self.fmu.setReal,
-                "Boolean": self.fmu.setBoolean,
-                "Integer": self.fmu.setInteger,
-            }[v.type]
-            setter([v.valueReference], [value])
+            self.set_value(name, value)
 
     def get(self, name: str) -> float:
         v = self.vars[name]
