@@ -1,5 +1,5 @@
 """Campaign files (TOML): the base scenario, controllers, parameters to vary, samples, seed and the
-success criterion, validated as a whole before any run; the sample table drawn from them.
+success criterion, validated as a whole before any run (the samples: campaign.samples).
 
 Format (every key optional except ``scenario`` and ``[parameters]``)::
 
@@ -30,10 +30,10 @@ Format (every key optional except ``scenario`` and ``[parameters]``)::
     reference.profile = { choice = ["ramp", "step"] }
     step_s = { choice = [0.05, 0.1] }
 
-Parameter names: ``stop_time_s``, ``step_s``, ``anti_windup``, ``reference.<key>``,
-``plant.<key>`` and ``sensor.<key>`` (the scenario file's keys and units; the sensor model of
-the controller FMUs), ``controllers.<FMU parameter>`` (every
-controller of the campaign), ``controller_parameters.<controller>.<FMU parameter>`` (one), and
+Parameter names (campaign.parameters): ``stop_time_s``, ``step_s``, ``anti_windup``,
+``reference.<key>``, ``plant.<key>`` and ``sensor.<key>`` (the scenario file's keys and units;
+the sensor model of the controller FMUs), ``controllers.<FMU parameter>`` (every controller of
+the campaign), ``controller_parameters.<controller>.<FMU parameter>`` (one), and
 the derived ``thruster_authority``: the plant's ``tau_max`` = factor × the base scenario's, while
 the controllers' ``tau_max`` (their anti-windup limit) keeps the base value (the controllers do
 not know the factor; ``plant.tau_max`` instead changes both, a known thruster).
