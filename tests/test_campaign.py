@@ -102,7 +102,7 @@ BAD = {
     ),
     "unknown controller": (
         'controllers = ["pid"]\n' + GRID,
-        "controllers = ['pid'] is invalid",
+        "controllers = 'pid' is invalid",
     ),
 }
 

@@ -182,7 +182,7 @@ def test_bad_sensor_parameters_discard_the_step_with_the_reason(
         ({"seed": 1.5}, r"sensor.seed = 1.5 is invalid: allowed an integer"),
         ({"delay_steps": 1001}, r"sensor.delay_steps = 1001 is invalid: allowed an integer in"),
         ({"delay_steps": True}, r"sensor.delay_steps = True is invalid"),
-        ({"noise_deg": -0.1}, r"sensor.noise_deg = -0.1 is invalid: allowed a finite number >= 0"),
+        ({"noise_deg": -0.1}, r"sensor.noise_deg = -0.1 is invalid: allowed a finite number ≥ 0"),
         ({"bias_deg": "1"}, r"sensor.bias_deg = '1' is invalid: allowed a finite number"),
         ({"noise": 0.1}, r"unknown key \[sensor\] 'noise': allowed keys are bias_deg, noise_deg"),
     ],

@@ -65,9 +65,14 @@ class Fields:
     def subset(
         self, key: str, value: object, allowed: tuple[str, ...], what: str = "name"
     ) -> tuple[str, ...]:
-        """A non-empty list of names from `allowed` (each a `what`), each once."""
-        if not (isinstance(value, list) and value and all(v in allowed for v in value)):
-            self.fail(key, value, f"a non-empty list of {', '.join(allowed)}")
+        """A non-empty list of names from `allowed` (each a `what`), each once; the message
+        names the first entry that is not allowed."""
+        listed = f"a non-empty list of {', '.join(allowed)}"
+        if not (isinstance(value, list) and value):
+            self.fail(key, value, listed)
+        for v in value:
+            if v not in allowed:
+                self.fail(key, v, listed)
         if len(set(value)) < len(value):
             self.fail(key, value, f"each {what} once")
         return tuple(value)
