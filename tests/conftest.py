@@ -5,15 +5,29 @@ Helpers (test controllers, the fmpy driver, interop limits) are in support.py.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from pathlib import Path
+import fcntl
+import os
+import shutil
+from collections.abc import Callable
 
-import pytest
-import support
-from maglev_lpv.fmu_src.build import build_fmus
+# One BLAS thread per test process, set before numpy and scipy load their OpenBLAS (each reads
+# it once, at load) and inherited by every subprocess a test starts: pytest-xdist already runs
+# one worker per core, and OpenBLAS's own threads then oversubscribe the cores. Measured on 2
+# cores with the other one busy: scipy's expm of a 5×5 LPV-table ZOH matrix 1.2–7.7 ms with
+# OpenBLAS's 2 threads, 42 µs with 1; the in-process reference loop of the LPV design on the
+# 600 s 1.6× ramp 45.9 s → 4.1 s. (threadpoolctl's limit at run time reaches only the
+# libraries already loaded.)
+os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
-import maglev_lpv
-from maglev_lpv.interface import FMU_KINDS
+from dataclasses import dataclass  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+import support  # noqa: E402
+from maglev_lpv.fmu_src.build import build_fmus  # noqa: E402
+
+import maglev_lpv  # noqa: E402
+from maglev_lpv.interface import FMU_KINDS  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -33,21 +47,50 @@ class BuiltFmus:
         return self.root / "controllers"
 
 
+def shared(tmp_path_factory: pytest.TempPathFactory, name: str, make: Callable[[Path], object]):
+    """The folder `name`, filled by make(folder) once per test run: under pytest-xdist the first
+    worker that asks makes it (under a file lock) and the others wait for it and reuse it, so
+    an expensive fixture (the real design: about 20 s) is not computed once per worker. The
+    tests treat these folders as read-only, as they did with one copy per worker."""
+    base = tmp_path_factory.getbasetemp()
+    if "PYTEST_XDIST_WORKER" in os.environ:
+        base = base.parent  # the run's temporary root, which its workers share
+    root = base / f"shared-{name}"
+    with open(base / f"shared-{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (root / ".complete").exists():
+            shutil.rmtree(root, ignore_errors=True)
+            root.mkdir()
+            make(root)
+            (root / ".complete").touch()
+    return root
+
+
+def fmu_paths(folder: Path) -> dict[str, Path]:
+    """Model name → .fmu of an FMU folder."""
+    return {p.stem: p for p in sorted(folder.glob("*.fmu"))}
+
+
+def _build_test_fmus(root: Path, **kind) -> None:
+    build_fmus(support.write_controllers(root / "controllers"), root / "fmus", **kind)
+
+
 @pytest.fixture(scope="session")
 def built(tmp_path_factory: pytest.TempPathFactory) -> BuiltFmus:
-    """All six FMUs, built once per session from the hand-made test controllers."""
-    root = tmp_path_factory.mktemp("fmus")
-    controllers = support.write_controllers(root / "controllers")
-    return BuiltFmus(root, build_fmus(controllers, root / "fmus"))
+    """All six FMUs, built once per run from the hand-made test controllers."""
+    root = shared(tmp_path_factory, "fmus", _build_test_fmus)
+    return BuiltFmus(root, fmu_paths(root / "fmus"))
 
 
 @pytest.fixture(scope="session")
 def built_native(tmp_path_factory: pytest.TempPathFactory) -> BuiltFmus:
-    """The six native FMUs (linux64 binaries) from the same test controllers, once per session."""
-    root = tmp_path_factory.mktemp("native")
-    controllers = support.write_controllers(root / "controllers")
-    fmus = build_fmus(controllers, root / "fmus", kind="native", platforms=["linux64"])
-    return BuiltFmus(root, fmus, "native")
+    """The six native FMUs (linux64 binaries) from the same test controllers, once per run."""
+    root = shared(
+        tmp_path_factory,
+        "native",
+        lambda r: _build_test_fmus(r, kind="native", platforms=["linux64"]),
+    )
+    return BuiltFmus(root, fmu_paths(root / "fmus"), "native")
 
 
 @pytest.fixture(scope="session", params=FMU_KINDS)
@@ -56,22 +99,31 @@ def built_kind(request: pytest.FixtureRequest) -> BuiltFmus:
     return request.getfixturevalue("built" if request.param == "pythonfmu" else "built_native")
 
 
-@pytest.fixture(scope="session")
-def designed(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Folder with the real design (maglev_lpv.design(), the paper's settings: controllers/,
-    design/) and its pythonfmu FMUs (fmus/)."""
-    root = tmp_path_factory.mktemp("cosim_design")
+def _design_and_build(root: Path) -> None:
     design = maglev_lpv.design()
     design.write(root)
     maglev_lpv.build_fmus(design, root / "fmus")
-    return root
 
 
 @pytest.fixture(scope="session")
-def designed_native(designed: Path) -> Path:
-    """The native FMUs (linux64) of the real design: designed/native/."""
-    maglev_lpv.build_fmus(designed / "controllers", designed / "native", "native", ["linux64"])
-    return designed / "native"
+def designed(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Folder with the real design (maglev_lpv.design(), the paper's settings: controllers/,
+    design/) and its pythonfmu FMUs (fmus/), once per run."""
+    return shared(tmp_path_factory, "design", _design_and_build)
+
+
+@pytest.fixture(scope="session")
+def designed_native(tmp_path_factory: pytest.TempPathFactory, designed: Path) -> Path:
+    """The native FMUs (linux64) of the real design, once per run."""
+    controllers = designed / "controllers"
+    return (
+        shared(
+            tmp_path_factory,
+            "design-native",
+            lambda r: maglev_lpv.build_fmus(controllers, r / "fmus", "native", ["linux64"]),
+        )
+        / "fmus"
+    )
 
 
 @pytest.fixture

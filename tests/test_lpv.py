@@ -14,7 +14,6 @@ from maglev_lpv.design.hinf import STORAGE_BOUND, closed_loop, design_scaling, s
 from maglev_lpv.design.lmi import solve_lmis
 from maglev_lpv.design.lpv import (
     certified_lpv,
-    certify_design,
     frozen_norms,
     lpv_margins,
     synthesize_lpv,
@@ -34,8 +33,17 @@ GRID = 20
 
 
 @pytest.fixture(scope="module")
-def design():
-    return synthesize_lpv(NOMINAL_PLANT, WEIGHTS, GRID, 0.1 * DEG)
+def paper_lpv():
+    """The paper's LPV design, its certificate and dense checks (certified_lpv with
+    PAPER_DESIGN: grid 20, ν = 0.1°/s, structure "both"), computed once for the module."""
+    assert (PAPER_DESIGN.grid_points, PAPER_DESIGN.nu_deg_s) == (GRID, 0.1)
+    return certified_lpv(NOMINAL_PLANT, WEIGHTS, PAPER_DESIGN)
+
+
+@pytest.fixture(scope="module")
+def design(paper_lpv):
+    """synthesize_lpv with the paper's settings, as certified_lpv ran it."""
+    return paper_lpv.design
 
 
 @pytest.fixture(scope="module")
@@ -69,8 +77,8 @@ def test_lpv_gamma_not_below_frozen_lower_bound(design):
     assert design.frozen_gamma[0] == pytest.approx(frozen_p, rel=1e-6)
 
 
-def test_certificate_bounds_closed_loop(design):
-    cert = certify_design(NOMINAL_PLANT, WEIGHTS, design)
+def test_certificate_bounds_closed_loop(design, paper_lpv):
+    cert = paper_lpv.certificate  # certify_design(plant, weights, design) on its default grid
     assert cert.max_eig_lmi <= 1e-8 and cert.min_eig_P > 0
     assert cert.grid_points == 2 * GRID - 1  # the synthesis grid and its midpoints
     # a true induced-L2 bound is no smaller than any frozen loop's H∞ norm
@@ -200,10 +208,12 @@ def test_bad_settings_name_the_field(kwargs, field):
         synthesize_lpv(NOMINAL_PLANT, WEIGHTS, args.pop("grid_points"), **args)
 
 
-def certified_summary(tmp_path, nu_deg_s: float, structure: str = "both") -> dict:
-    """certified_lpv, its table written to tmp_path/controllers/lpv.json, its summary entry."""
-    settings = dataclasses.replace(PAPER_DESIGN, nu=nu_deg_s * DEG, structure=structure)
-    certified = certified_lpv(NOMINAL_PLANT, WEIGHTS, settings)
+def certified_summary(tmp_path, nu_deg_s: float, structure: str = "both", certified=None) -> dict:
+    """certified_lpv (or `certified`, its result), its table written to
+    tmp_path/controllers/lpv.json, its summary entry."""
+    if certified is None:
+        settings = dataclasses.replace(PAPER_DESIGN, nu=nu_deg_s * DEG, structure=structure)
+        certified = certified_lpv(NOMINAL_PLANT, WEIGHTS, settings)
     certified.table.write(tmp_path / "controllers" / "lpv.json")
     summary = lpv_entry(certified)
     figures = lpv_figures(certified, WEIGHTS, tmp_path / "design")
@@ -211,8 +221,15 @@ def certified_summary(tmp_path, nu_deg_s: float, structure: str = "both") -> dic
     return summary
 
 
-def test_certified_lpv_table_and_summary(tmp_path):
-    summary = certified_summary(tmp_path, 0.1)
+@pytest.fixture(scope="module")
+def paper_summary(paper_lpv, tmp_path_factory):
+    """The paper design's summary entry, its table and figures written to a folder."""
+    folder = tmp_path_factory.mktemp("paper_lpv")
+    return folder, certified_summary(folder, 0.1, certified=paper_lpv)
+
+
+def test_certified_lpv_table_and_summary(paper_summary):
+    tmp_path, summary = paper_summary
     table = read_controller(tmp_path / "controllers" / "lpv.json")
     assert table.name == "lpv" and table.rho[0] == pytest.approx(WEIGHTS.rho_p)
     assert np.all(np.diff(table.rho) > 0) and table.rho[-1] == pytest.approx(WEIGHTS.rho_a)
@@ -233,11 +250,15 @@ def test_certified_lpv_table_and_summary(tmp_path):
 
 
 @pytest.mark.parametrize("nu_deg_s", [0.1, 1.0])
-def test_rate_dropping_structure_is_written_only_when_certified(tmp_path, nu_deg_s):
+def test_rate_dropping_structure_is_written_only_when_certified(tmp_path, nu_deg_s, request):
     """'both' builds the controller at ρ̇ = 0, outside the synthesis LMIs: certified_lpv must
-    either certify the table it returns or refuse with the numbers."""
+    either certify the table it returns or refuse with the numbers (ν = 0.1°/s with "both" is
+    the paper's design: the module's one)."""
     try:
-        summary = certified_summary(tmp_path, nu_deg_s, "both")
+        if nu_deg_s == PAPER_DESIGN.nu_deg_s and PAPER_DESIGN.structure == "both":
+            summary = request.getfixturevalue("paper_summary")[1]
+        else:
+            summary = certified_summary(tmp_path, nu_deg_s, "both")
     except SynthesisError as exc:
         assert "fails its checks" in str(exc)
         assert not (tmp_path / "controllers" / "lpv.json").exists()
