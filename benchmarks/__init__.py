@@ -6,8 +6,8 @@ Run from the repository root (nothing to install beyond the project's dependenci
     python -m benchmarks --quick    # small repeat counts, about 4 min
     python -m benchmarks --only synthesis,cosim --out /tmp/results.json
 
-It designs the controllers once (maglev_lpv.design into a temporary folder), builds the FMUs
-(maglev_lpv.build_fmus), then measures
+It designs the controllers once (maglev_lpv.design_controllers into a temporary folder), builds
+the FMUs (maglev_lpv.build_fmus), then measures
 - synthesis (benchmarks.synthesis): LTI LMIs vs slycot hinfsyn (time and γ ratios), LPV synthesis
   for 5, 10, 20, 40, 80 grid points and ν = 0.1, 1 °/s, and the split of the paper's design
   (20 points, ν = 0.1 °/s) plus certificate into stages and layers (build, cvxpy

@@ -1,5 +1,5 @@
-"""Controller data for one benchmark run: the real design (maglev_lpv.design) into a temporary
-folder, and the FMUs built from it (maglev_lpv.build_fmus)."""
+"""Controller data for one benchmark run: the real design (maglev_lpv.design_controllers) into a
+temporary folder, and the FMUs built from it (maglev_lpv.build_fmus)."""
 
 from __future__ import annotations
 
@@ -37,7 +37,7 @@ def prepare(root: Path, controllers: Path | None = None) -> ControllerData:
     design_s = 0.0
     try:
         if controllers is None:
-            design_s, d = timed(maglev_lpv.design)
+            design_s, d = timed(maglev_lpv.design_controllers)
             d.write(root / "design_out")
             controllers = root / "design_out" / "controllers"
         fmus_s, _ = timed(lambda: maglev_lpv.build_fmus(controllers, root / "fmus"))

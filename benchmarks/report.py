@@ -128,7 +128,7 @@ def rows(res: dict[str, Any]) -> list[Row]:
         out.append(
             (
                 "controller data",
-                "maglev_lpv.design() (20 pts, ν 0.1 °/s), once",
+                "maglev_lpv.design_controllers() (20 pts, ν 0.1 °/s), once",
                 f"{meta['design_s']:.1f} s",
                 "",
                 "1",

@@ -58,10 +58,10 @@ def built_kind(request: pytest.FixtureRequest) -> BuiltFmus:
 
 @pytest.fixture(scope="session")
 def designed(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Folder with the real design (maglev_lpv.design(), the paper's settings: controllers/,
-    design/) and its pythonfmu FMUs (fmus/)."""
+    """Folder with the real design (maglev_lpv.design_controllers(), the paper's settings:
+    controllers/, design/) and its pythonfmu FMUs (fmus/)."""
     root = tmp_path_factory.mktemp("cosim_design")
-    design = maglev_lpv.design()
+    design = maglev_lpv.design_controllers()
     design.write(root)
     maglev_lpv.build_fmus(design, root / "fmus")
     return root

@@ -173,7 +173,7 @@ def test_a_failing_run_becomes_a_row_and_the_campaign_completes(built, tmp_path)
         f"{{ grid = [{NOMINAL_PLANT.tau_max!r}, -1.0] }}\n"
     )
     path = write_campaign(tmp_path, text)
-    res = maglev_lpv.campaign(path, built.folder, tmp_path / "out", workers=2)
+    res = maglev_lpv.run_campaign(path, built.folder, tmp_path / "out", workers=2)
     assert res.complete and res.total == res.ran == 4 and res.failed == 1
     rows = res.table.to_pylist()
     failed = [r for r in rows if r["status"] == "failed"]
@@ -225,7 +225,7 @@ def test_ctrl_c_keeps_the_finished_runs_and_a_rerun_does_only_the_rest(built, tm
     assert 3 <= len(first) < 20
     assert pq.read_table(out / TABLE).num_rows == len(first)
     assert not (out / "report.md").exists()
-    res = maglev_lpv.campaign(path, built.folder, out, workers=2)
+    res = maglev_lpv.run_campaign(path, built.folder, out, workers=2)
     assert res.ran == 20 - len(first) and res.complete
     rows = {(r["sample"], r["controller"]): r for r in res.table.to_pylist()}
     for key, row in first.items():  # the finished runs were not run again
@@ -286,8 +286,8 @@ def dask_processes(folder: Path, workers: int) -> Iterator[str]:
 def test_a_campaign_runs_on_a_real_scheduler_and_two_workers(built, tmp_path) -> None:
     path = write_campaign(tmp_path, RANDOM, stop=60.0)  # 6 runs, sensor noise
     with dask_processes(tmp_path, 2) as address:
-        far = maglev_lpv.campaign(path, built.folder, tmp_path / "far", scheduler=address)
-    near = maglev_lpv.campaign(path, built.folder, tmp_path / "near", workers=1)
+        far = maglev_lpv.run_campaign(path, built.folder, tmp_path / "far", scheduler=address)
+    near = maglev_lpv.run_campaign(path, built.folder, tmp_path / "near", workers=1)
     assert far.complete and near.complete and far.failed == near.failed == 0
     assert len(set(far.table.column("worker").to_pylist())) == 2
     assert len(set(near.table.column("worker").to_pylist())) == 1
@@ -307,8 +307,8 @@ def test_a_scheduler_that_is_not_there_is_refused(built, tmp_path, capsys, monke
 @pytest.mark.slow
 def test_a_campaign_on_native_fmus_matches_the_pythonfmu_one(built, built_native, tmp_path) -> None:
     path = write_campaign(tmp_path, RANDOM, stop=60.0)
-    native = maglev_lpv.campaign(path, built_native.folder, tmp_path / "native", workers=1)
-    python = maglev_lpv.campaign(path, built.folder, tmp_path / "python", workers=1)
+    native = maglev_lpv.run_campaign(path, built_native.folder, tmp_path / "native", workers=1)
+    python = maglev_lpv.run_campaign(path, built.folder, tmp_path / "python", workers=1)
     assert set(native.table.column("fmu_kind").to_pylist()) == {"native"}
     assert set(python.table.column("fmu_kind").to_pylist()) == {"pythonfmu"}
     for a, b in zip(native.table.to_pylist(), python.table.to_pylist(), strict=True):

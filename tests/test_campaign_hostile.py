@@ -91,7 +91,7 @@ def test_a_cli_killed_while_writing_loses_and_duplicates_nothing(built, tmp_path
     first = read_journal(out)
     with open(out / JOURNAL, "ab") as f:  # the CLI killed in the middle of a line
         f.write(b'{"sample": 2, "controller": "lpv", "status": "o')
-    res = maglev_lpv.campaign(path, built.folder, out, workers=1)
+    res = maglev_lpv.run_campaign(path, built.folder, out, workers=1)
     assert res.complete and res.ran == 6 - len(first)
     rows = pq.read_table(out / TABLE).to_pylist()
     assert len(rows) == 6 and all(r["status"] == "ok" for r in rows)
@@ -100,7 +100,7 @@ def test_a_cli_killed_while_writing_loses_and_duplicates_nothing(built, tmp_path
         assert by_key[key]["worker"] == row["worker"]
     lines = (out / JOURNAL).read_text().splitlines()
     assert len(lines) == 7 and lines[len(first)].endswith('"status": "o')  # only the torn one
-    again = maglev_lpv.campaign(path, built.folder, out, workers=1)
+    again = maglev_lpv.run_campaign(path, built.folder, out, workers=1)
     assert again.ran == 0 and again.table.equals(res.table)
 
 
@@ -266,7 +266,7 @@ def test_a_run_whose_worker_dies_past_the_retries_becomes_a_failed_row(built, tm
     killer = threading.Thread(target=kill_one_worker, daemon=True)
     killer.start()
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):  # no retry
-        res = maglev_lpv.campaign(path, built.folder, out, workers=1)
+        res = maglev_lpv.run_campaign(path, built.folder, out, workers=1)
     killer.join(timeout=STOP_WITHIN)
     assert killed and res.complete and res.ran == 6
     failed = [r for r in res.table.to_pylist() if r["status"] == "failed"]

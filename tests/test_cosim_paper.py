@@ -38,7 +38,7 @@ SUMMARY = {
 
 
 class FakeDesign:
-    """Stand-in for maglev_lpv.design(): example tables and a summary with margins."""
+    """Stand-in for maglev_lpv.design_controllers(): example tables and a summary with margins."""
 
     def write(self, out: Path) -> None:
         for name, table in TABLES.items():

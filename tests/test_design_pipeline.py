@@ -127,7 +127,7 @@ def test_design_object_without_lpv(design_run):
 )
 def test_bad_arguments_rejected(kwargs, field):
     with pytest.raises(ParameterError, match=field):
-        maglev_lpv.design(**kwargs)
+        maglev_lpv.design_controllers(**kwargs)
 
 
 def _write_pid(path):

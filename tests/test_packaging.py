@@ -1,10 +1,8 @@
 """The installed package: one maglev_lpv namespace, a wheel that holds every file the code reads
-at run time, and the layering rules between the stages (checked on the source)."""
+at run time (the layering between the stages: test_structure.py)."""
 
 from __future__ import annotations
 
-import ast
-import importlib
 import re
 import shutil
 import subprocess
@@ -19,18 +17,10 @@ import pytest
 from maglev_lpv.cosim.scenario import SCENARIO_DIR
 from maglev_lpv.fmu_src.build import RUNTIME_DIR
 from maglev_lpv.fmu_src.native.generate import C_DIR
+from sources import ROOT, STAGES
 
-import maglev_lpv
 from maglev_lpv.campaign.spec import CAMPAIGN_DIR
 from maglev_lpv.extras import EXTRAS
-
-ROOT = Path(__file__).resolve().parent.parent
-STAGES = {
-    "design": ROOT / "design",
-    "cosim": ROOT / "cosim",
-    "fmu_src": ROOT / "fmu_src",
-    "top": ROOT / "src" / "maglev_lpv",
-}
 
 
 @pytest.fixture(scope="module")
@@ -49,25 +39,6 @@ def wheel(tmp_path_factory) -> Path:
     )
     (path,) = out.glob("maglev_lpv-*.whl")
     return path
-
-
-def imported_modules(path: Path) -> set[str]:
-    """Absolute names of the modules a source file imports (relative imports resolved)."""
-    rel = path.relative_to(ROOT)
-    parts = list(rel.with_suffix("").parts)
-    package = ["maglev_lpv", *parts[2:-1]] if parts[0] == "src" else ["maglev_lpv", *parts[:-1]]
-    if path.name == "__init__.py":
-        package = package  # the package itself
-    names = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            names |= {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            base = package[: len(package) - node.level + 1] if node.level else []
-            module = ".".join([*base, node.module] if node.module else base)
-            names.add(module)
-            names |= {f"{module}.{a.name}" for a in node.names}
-    return names
 
 
 @pytest.mark.slow
@@ -185,64 +156,6 @@ def test_extras_match_the_package_metadata():
         names = {re.split(r"[<>=!~\[ ;]", r, maxsplit=1)[0].lower() for r in extras[extra]}
         assert names == set(modules), extra
     assert set(extras) - {"test"} == set(EXTRAS)
-
-
-def test_design_and_campaign_are_the_functions_after_every_import():
-    for module in (
-        "maglev_lpv.design.lpv",
-        "maglev_lpv.design.pipeline",
-        "maglev_lpv.cli",
-        "maglev_lpv.paper.job",
-        "maglev_lpv.campaign.job",
-        "maglev_lpv.campaign.report",
-    ):
-        importlib.import_module(module)
-    for f in (maglev_lpv.design, maglev_lpv.campaign):
-        assert callable(f) and f.__module__ == "maglev_lpv.api"
-
-
-@pytest.mark.parametrize("src", sorted(STAGES["cosim"].rglob("*.py")), ids=lambda p: p.name)
-def test_cosim_imports_neither_the_fmu_builder_nor_the_design_pipeline(src):
-    """cosim runs scenarios on FMUs and reads controller files: the later stage imports no
-    FMU code and runs no design."""
-    banned = (
-        "maglev_lpv.fmu_src",
-        "maglev_lpv.design.pipeline",
-        "maglev_lpv.design.lpv",
-        "maglev_lpv.design.hinf",
-        "maglev_lpv.design.lmi",
-        "maglev_lpv.api",
-        "maglev_lpv.paper",
-        "maglev_lpv.cli",
-    )
-    bad = sorted(m for m in imported_modules(src) if m.startswith(banned))
-    assert not bad, bad
-
-
-@pytest.mark.parametrize("src", sorted(STAGES["design"].rglob("*.py")), ids=lambda p: p.name)
-def test_design_imports_no_later_stage(src):
-    bad = sorted(
-        m
-        for m in imported_modules(src)
-        if m.startswith(
-            (
-                "maglev_lpv.cosim",
-                "maglev_lpv.fmu_src",
-                "maglev_lpv.api",
-                "maglev_lpv.paper",
-                "maglev_lpv.cli",
-            )
-        )
-    )
-    assert not bad, bad
-
-
-def test_no_absolute_imports_of_the_stages_inside_the_package():
-    for folder in STAGES.values():
-        for src in folder.rglob("*.py"):
-            text = src.read_text()
-            for top in ("design", "cosim", "fmu_src", "maglev_lpv"):
-                assert f"\nfrom {top}." not in text and f"\nimport {top}." not in text, src
 
 
 def test_ci_runs_exactly_the_readme_test_command():

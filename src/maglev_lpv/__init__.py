@@ -3,22 +3,19 @@
 design → controller files → FMUs → co-simulation → metrics/figures:
 
 >>> import maglev_lpv as m
->>> d = m.design()                                            # doctest: +SKIP
+>>> d = m.design_controllers()                                # doctest: +SKIP
 >>> fmus = m.build_fmus(d, "fmus")                            # doctest: +SKIP
 >>> runs = m.simulate("paper_ramp_nominal", fmus, controllers=["lpv"])  # doctest: +SKIP
 >>> runs[0].metrics["overshoot_pct"]                          # doctest: +SKIP
 
 Subpackages: ``maglev_lpv.design`` (plant, weights, H∞ and LPV synthesis, analysis),
 ``maglev_lpv.fmu_src`` (the FMUs), ``maglev_lpv.cosim`` (master, scenarios, metrics, SSP),
-``maglev_lpv.campaign`` (robustness campaigns on Dask). Note: ``maglev_lpv.design`` and
-``maglev_lpv.campaign`` are the functions below; import the subpackages' modules with
-``from maglev_lpv.design import plant``.
+``maglev_lpv.campaign`` (robustness campaigns on Dask), ``maglev_lpv.paper`` (the paper job).
 """
 
 from __future__ import annotations
 
-from . import campaign as _campaign_package  # noqa: F401  (first: `campaign` is the function below)
-from .api import build_fmus, campaign, campaigns, design, scenarios, simulate
+from .api import build_fmus, campaigns, design_controllers, run_campaign, scenarios, simulate
 from .design.settings import PAPER_DESIGN, DesignSettings
 from .errors import (
     CampaignError,
@@ -41,9 +38,9 @@ __all__ = [
     "ScenarioError",
     "SynthesisError",
     "build_fmus",
-    "campaign",
     "campaigns",
-    "design",
+    "design_controllers",
+    "run_campaign",
     "scenarios",
     "simulate",
 ]

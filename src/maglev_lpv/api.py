@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
-def design(
+def design_controllers(
     plant: MagLevPlant | None = None,
     weights: ScheduledWeights | None = None,
     nu: float = PAPER_DESIGN.nu,
@@ -78,7 +78,7 @@ def design(
     Examples
     --------
     >>> import maglev_lpv as m
-    >>> d = m.design()                                           # doctest: +SKIP
+    >>> d = m.design_controllers()                               # doctest: +SKIP
     >>> K = d.statespace("lpv", rho=0.5)                         # doctest: +SKIP
     >>> d.lpv.certificate.gamma <= 1.05 * d.lpv.design.gamma     # doctest: +SKIP
     True
@@ -243,7 +243,7 @@ def scenarios() -> list[str]:
     return scenario_names()
 
 
-def campaign(
+def run_campaign(
     campaign: str | Path,
     fmus: str | Path | Mapping[str, Path],
     out: str | Path,
@@ -287,18 +287,18 @@ def campaign(
 
     Examples
     --------
-    >>> res = m.campaign("paper_robustness", fmus, "out/campaign")        # doctest: +SKIP
+    >>> res = m.run_campaign("paper_robustness", fmus, "out/campaign")    # doctest: +SKIP
     >>> res.table.num_rows, res.report.name                               # doctest: +SKIP
     (168, 'report.md')
     """
     require("campaign", "campaigns")
-    from .campaign.job import run_campaign
+    from .campaign import job
 
-    return run_campaign(campaign, _fmu_folder(fmus), Path(out), scheduler, workers, progress)
+    return job.run_campaign(campaign, _fmu_folder(fmus), Path(out), scheduler, workers, progress)
 
 
 def campaigns() -> list[str]:
-    """Names of the shipped campaigns, for ``campaign``.
+    """Names of the shipped campaigns, for ``run_campaign``.
 
     Examples
     --------

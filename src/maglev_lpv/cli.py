@@ -25,12 +25,12 @@ log = logging.getLogger("maglev_lpv")
 
 
 def _design(args: argparse.Namespace) -> int:
-    from .api import design
+    from .api import design_controllers
 
     with output_folder(Path(args.out), keep=True) as tmp:
         for own in ("controllers", "design"):  # this command's outputs: none of them kept
             shutil.rmtree(tmp / own, ignore_errors=True)
-        d = design(nu=math.radians(args.nu), grid=args.grid, structure=args.structure)
+        d = design_controllers(nu=math.radians(args.nu), grid=args.grid, structure=args.structure)
         d.write(tmp)
     return 0
 
@@ -66,9 +66,9 @@ def _paper(args: argparse.Namespace) -> int:
 
 
 def _campaign(args: argparse.Namespace) -> int:
-    from .api import campaign
+    from .api import run_campaign
 
-    campaign(
+    run_campaign(
         args.campaign,
         Path(args.fmus),
         Path(args.out),

@@ -10,7 +10,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from ..api import build_fmus, design
+from ..api import build_fmus, design_controllers
 from ..cosim.master import CoSimulation
 from ..cosim.run import Run, run_scenario, write_runs
 from ..cosim.scenario import load_scenario, shipped_scenarios
@@ -50,16 +50,16 @@ def stage(key: str, title: str, times: dict[str, float]) -> Iterator[None]:
 
 def run_paper(
     out: Path,
-    make_design: Callable[[], Any] = design,
+    make_design: Callable[[], Any] = design_controllers,
     label: str | None = None,
     kind: str = "pythonfmu",
 ) -> Path:
     """The paper job: the paper's design, FMUs, every shipped scenario, figures, report.md.
 
     make_design: returns the design (an object with write(out) and summary(), by default
-    maglev_lpv.design() with the paper's settings); label: the output folder as the report names
-    it (default `out`; the command line writes into a temporary folder that becomes --out);
-    kind: the FMUs to build and run (interface.FMU_KINDS), named in the report.
+    maglev_lpv.design_controllers() with the paper's settings); label: the output folder as the
+    report names it (default `out`; the command line writes into a temporary folder that becomes
+    --out); kind: the FMUs to build and run (interface.FMU_KINDS), named in the report.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,98 @@
+"""The package's structure, checked on the source: the layering between the stages, no API name
+that hides a module, no absolute imports of the stage folders."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from sources import ROOT, STAGES, imported_modules, source_modules
+
+# In a fresh interpreter: every attribute of a package that has the name of one of its modules
+# is that module, after importing the package alone and after importing every module (in the
+# order given), so that `maglev_lpv.design` is always the subpackage and never a function.
+SHADOWING = """
+import importlib, json, sys
+modules = json.loads(sys.argv[1])
+def hidden():
+    bad = []
+    for name in modules:
+        parent, _, child = name.rpartition(".")
+        if parent in sys.modules and hasattr(sys.modules[parent], child):
+            if getattr(sys.modules[parent], child) is not sys.modules.get(name):
+                bad.append(name)
+    return bad
+importlib.import_module(sys.argv[2])
+first = hidden()
+for name in modules:
+    importlib.import_module(name)
+print(json.dumps(first + hidden()))
+"""
+
+
+def hidden_modules(package: str = "maglev_lpv") -> list[str]:
+    run = subprocess.run(
+        [sys.executable, "-c", SHADOWING, json.dumps(sorted(source_modules())), package],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT / "tests",  # not the checkout's root: the installed package
+    )
+    assert run.returncode == 0, run.stderr
+    return json.loads(run.stdout.splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_no_api_name_hides_a_subpackage_or_module():
+    import maglev_lpv
+
+    subpackages = {name.split(".")[1] for name in source_modules() if name.count(".") == 1}
+    assert {"design", "campaign", "cosim", "fmu_src", "paper", "api"} <= subpackages
+    assert not subpackages & set(maglev_lpv.__all__)
+    assert hidden_modules() == []
+
+
+@pytest.mark.parametrize("src", sorted(STAGES["cosim"].rglob("*.py")), ids=lambda p: p.name)
+def test_cosim_imports_neither_the_fmu_builder_nor_the_design_pipeline(src):
+    """cosim runs scenarios on FMUs and reads controller files: the later stage imports no
+    FMU code and runs no design."""
+    banned = (
+        "maglev_lpv.fmu_src",
+        "maglev_lpv.design.pipeline",
+        "maglev_lpv.design.lpv",
+        "maglev_lpv.design.hinf",
+        "maglev_lpv.design.lmi",
+        "maglev_lpv.api",
+        "maglev_lpv.paper",
+        "maglev_lpv.cli",
+    )
+    bad = sorted(m for m in imported_modules(src) if m.startswith(banned))
+    assert not bad, bad
+
+
+@pytest.mark.parametrize("src", sorted(STAGES["design"].rglob("*.py")), ids=lambda p: p.name)
+def test_design_imports_no_later_stage(src):
+    bad = sorted(
+        m
+        for m in imported_modules(src)
+        if m.startswith(
+            (
+                "maglev_lpv.cosim",
+                "maglev_lpv.fmu_src",
+                "maglev_lpv.api",
+                "maglev_lpv.paper",
+                "maglev_lpv.cli",
+            )
+        )
+    )
+    assert not bad, bad
+
+
+def test_no_absolute_imports_of_the_stages_inside_the_package():
+    for folder in STAGES.values():
+        for src in folder.rglob("*.py"):
+            text = src.read_text()
+            for top in ("design", "cosim", "fmu_src", "maglev_lpv"):
+                assert f"\nfrom {top}." not in text and f"\nimport {top}." not in text, src
