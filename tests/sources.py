@@ -1,12 +1,12 @@
 """The package read from its source, without importing it: the module name of every file (the
 package-dir mapping of pyproject.toml: maglev_lpv = src/maglev_lpv, maglev_lpv.design = design/,
-...) and the import statements in a module (relative ones resolved)."""
+...), the import statements in a module (relative ones resolved) and the import graph."""
 
 from __future__ import annotations
 
 import ast
 import tomllib
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -83,3 +83,47 @@ def imported_modules(path: Path, module: str | None = None) -> set[str]:
     for name, imported in import_statements(path.read_text(), module, path.name == "__init__.py"):
         names |= {name, *(f"{name}.{n}" for n in imported)}
     return names
+
+
+def import_graph(
+    sources: Mapping[str, str], packages: set[str], top_level: bool = True
+) -> dict[str, set[str]]:
+    """Module → the modules among `sources` (name → source text) it imports: for
+    ``from m import x`` the module m.x if there is one, otherwise m. `packages`: the names in
+    `sources` that are packages (__init__.py)."""
+    graph = {}
+    for module, source in sources.items():
+        edges = set()
+        for name, imported in import_statements(source, module, module in packages, top_level):
+            submodules = {f"{name}.{n}" for n in imported} & sources.keys()
+            edges |= submodules or ({name} & sources.keys())
+        graph[module] = edges - {module}
+    return graph
+
+
+def cycles(graph: Mapping[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = stack[stack.index(v) :]
+            del stack[stack.index(v) :]
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found

@@ -1,5 +1,5 @@
-"""The package's structure, checked on the source: the layering between the stages, no API name
-that hides a module, no absolute imports of the stage folders."""
+"""The package's structure, checked on the source: no import cycle, the layering between the
+stages, no API name that hides a module, no absolute imports of the stage folders."""
 
 from __future__ import annotations
 
@@ -8,7 +8,28 @@ import subprocess
 import sys
 
 import pytest
-from sources import ROOT, STAGES, imported_modules, source_modules
+from sources import ROOT, STAGES, cycles, import_graph, imported_modules, source_modules
+
+
+def graph(top_level: bool = True) -> dict[str, set[str]]:
+    modules = source_modules()
+    packages = {name for name, path in modules.items() if path.name == "__init__.py"}
+    return import_graph({n: p.read_text() for n, p in modules.items()}, packages, top_level)
+
+
+def test_no_import_cycle_between_modules():
+    """No two modules import each other, directly or through others, at import time (imports
+    inside functions and under `if TYPE_CHECKING:` do not run then and are not counted)."""
+    g = graph()
+    assert len(g) > 50 and g["maglev_lpv.cli"] >= {"maglev_lpv.errors", "maglev_lpv.outputs"}
+    assert not cycles(g)
+
+
+def test_the_cycle_check_sees_a_cycle():
+    g = graph()
+    g["maglev_lpv.errors"] = {"maglev_lpv.cli"}  # cli imports errors at the top
+    assert any({"maglev_lpv.cli", "maglev_lpv.errors"} <= set(c) for c in cycles(g))
+
 
 # In a fresh interpreter: every attribute of a package that has the name of one of its modules
 # is that module, after importing the package alone and after importing every module (in the
