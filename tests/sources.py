@@ -127,3 +127,19 @@ def cycles(graph: Mapping[str, set[str]]) -> list[list[str]]:
         if v not in index:
             visit(v)
     return found
+
+
+def reachable(graph: Mapping[str, set[str]], roots: Iterable[str]) -> set[str]:
+    """The modules that importing `roots` loads: their imports, transitively, and the packages
+    that contain each of them."""
+    seen: set[str] = set()
+    todo = list(roots)
+    while todo:
+        v = todo.pop()
+        if v in seen or v not in graph:
+            continue
+        seen.add(v)
+        parts = v.split(".")
+        todo += [".".join(parts[:i]) for i in range(1, len(parts))]
+        todo += graph[v]
+    return seen

@@ -1,8 +1,9 @@
 """The installed package: one maglev_lpv namespace, a wheel that holds every file the code reads
-at run time (the layering between the stages: test_structure.py)."""
+at run time and no test-only code (the layering between the stages: test_structure.py)."""
 
 from __future__ import annotations
 
+import importlib.metadata
 import re
 import shutil
 import subprocess
@@ -17,7 +18,7 @@ import pytest
 from maglev_lpv.cosim.scenario import SCENARIO_DIR
 from maglev_lpv.fmu_src.build import RUNTIME_DIR
 from maglev_lpv.fmu_src.native.generate import C_DIR
-from sources import ROOT, STAGES
+from sources import ROOT, STAGES, import_graph, import_statements, imported_modules, reachable
 
 from maglev_lpv.campaign.spec import CAMPAIGN_DIR
 from maglev_lpv.extras import EXTRAS
@@ -63,6 +64,57 @@ def test_wheel_holds_everything_read_at_run_time(wheel):
             assert f"{prefix}/{rel}" in names, rel
     entry = next(n for n in names if n.endswith("entry_points.txt"))
     assert "maglev-lpv = maglev_lpv.cli:main" in zipfile.ZipFile(wheel).read(entry).decode()
+
+
+def imports_of_test_only_code() -> set[str]:
+    """Import names of the test extra's distributions that neither the dependencies nor another
+    extra name (pytest, xdist, ruff, ecospy, libcosimpy, cmake), and of the tests' own modules."""
+    import tomllib
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+
+    def names(requirements: Iterable[str]) -> set[str]:
+        return {re.split(r"[<>=!~\[ ;]", r, maxsplit=1)[0].lower() for r in requirements}
+
+    extras = project["optional-dependencies"]
+    shipped = names(project["dependencies"]).union(
+        *(names(v) for k, v in extras.items() if k != "test")
+    )
+    dists = names(extras["test"]) - shipped - {"maglev-lpv"}
+    imports = {
+        module
+        for module, of in importlib.metadata.packages_distributions().items()
+        if {d.lower().replace("_", "-") for d in of} & dists
+    }
+    assert {"pytest", "xdist", "ecospy", "libcosimpy"} <= imports
+    return imports | {p.stem for p in (ROOT / "tests").glob("*.py")}
+
+
+@pytest.mark.slow
+def test_wheel_holds_no_test_only_code(wheel):
+    """No module in the wheel imports a test-only package or a tests/ module (also inside a
+    function), and each is loaded by the API, the CLI, the FMU runtime (copied into every FMU)
+    or the benchmarks: none is there only for the tests."""
+    with zipfile.ZipFile(wheel) as z:
+        sources = {
+            n.removesuffix(".py").removesuffix("/__init__").replace("/", "."): z.read(n).decode()
+            for n in z.namelist()
+            if n.endswith(".py")
+        }
+    packages = {n.removesuffix("/__init__.py").replace("/", ".") for n in z.namelist()}
+    banned = imports_of_test_only_code()
+    for module, source in sources.items():
+        imported = {name for name, _ in import_statements(source, module, module in packages)}
+        bad = sorted(name for name in imported if name.split(".")[0] in banned)
+        assert not bad, (module, bad)
+    graph = import_graph(sources, packages, top_level=False)
+    benchmarks = set()
+    for path in (ROOT / "benchmarks").glob("*.py"):
+        benchmarks |= imported_modules(path, f"benchmarks.{path.stem}")
+    runtime = {m for m in sources if m.startswith("maglev_lpv.fmu_src.runtime.")}
+    roots = {"maglev_lpv", "maglev_lpv.cli", *runtime, *(benchmarks & sources.keys())}
+    assert len(sources) > 50 and "maglev_lpv.cosim.inprocess" in benchmarks
+    assert sorted(sources.keys() - reachable(graph, roots)) == []
 
 
 def environment_with(wheel: Path, env: Path, without: Iterable[str] = ()) -> Path:
