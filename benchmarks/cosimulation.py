@@ -207,6 +207,7 @@ def vs_simulate_ssp(
     """fmpy.ssp.simulate_ssp on the exported closed loop (Jacobi) vs the master (Gauss-Seidel)."""
     try:
         from fmpy.ssp.simulation import simulate_ssp
+
         from maglev_lpv.cosim.master import CoSimulation
         from maglev_lpv.cosim.ssp import export_ssp
     except ImportError as exc:

@@ -73,6 +73,7 @@ class Instrument:
     def __enter__(self) -> Instrument:
         import cvxpy
         from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import CLARABEL
+
         from maglev_lpv.design import certificate, hinf, lmi, lpv, sdp
 
         self._wrap(cvxpy.Problem, "get_problem_data", "canonicalization")
@@ -177,7 +178,6 @@ def paper_design_split(
     from maglev_lpv.design.plant import NOMINAL_PLANT
     from maglev_lpv.design.settings import PAPER_DESIGN
     from maglev_lpv.design.weights import paper_weights
-
     from maglev_lpv.errors import SynthesisError
 
     grid = PAPER_DESIGN.grid_points if grid is None else grid

@@ -9,10 +9,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-import support
-from maglev_lpv.fmu_src.build import build_fmus
 
 import maglev_lpv
+import support
+from maglev_lpv.fmu_src.build import build_fmus
 from maglev_lpv.interface import FMU_KINDS
 
 

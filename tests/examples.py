@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-from maglev_lpv.design.artifacts import ControllerTable
 from scipy.signal import tf2ss
+
+from maglev_lpv.design.artifacts import ControllerTable
 
 
 def lead_lag_pi(J: float, wc: float) -> tuple[np.ndarray, ...]:

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from maglev_lpv.cosim.scenario import Scenario
 from maglev_lpv.cosim.topology import CONNECTIONS, SIGNALS, component_models, scenario_parameters
 from maglev_lpv.cosim.trajectory import COLUMNS, Trajectory

@@ -22,6 +22,8 @@ from fmpy.fmi2 import (
     fmi2ValueReference,
 )
 from fmpy.logging import addLoggerProxy
+from scipy import signal
+
 from importers import SignalAgreement
 from maglev_lpv.cosim.master import CoSimulation
 from maglev_lpv.cosim.scenario import SCENARIO_DIR, Scenario, load_scenario
@@ -29,8 +31,6 @@ from maglev_lpv.cosim.topology import SIGNALS
 from maglev_lpv.cosim.trajectory import Trajectory
 from maglev_lpv.design.artifacts import ControllerTable
 from maglev_lpv.design.plant import NOMINAL_PLANT
-from scipy import signal
-
 from maglev_lpv.interface import FMU_MODELS
 
 J = NOMINAL_PLANT.J

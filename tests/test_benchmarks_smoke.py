@@ -9,9 +9,9 @@ import json
 from pathlib import Path
 
 import pytest
-from support import ecos_available, write_controllers
 
 from maglev_lpv.metadata import environment, environment_line
+from support import ecos_available, write_controllers
 
 
 @pytest.mark.slow

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
-from maglev_lpv.design.plant import NOMINAL_PLANT
 
 import maglev_lpv
 from maglev_lpv.campaign import execute
@@ -23,6 +22,7 @@ from maglev_lpv.campaign.report import paper_high_scale
 from maglev_lpv.campaign.results import JOURNAL, TABLE, read_journal
 from maglev_lpv.campaign.spec import load_campaign, resolve_campaign
 from maglev_lpv.cli import main
+from maglev_lpv.design.plant import NOMINAL_PLANT
 from maglev_lpv.metadata import environment, environment_line
 
 SCENARIO = """controllers = ["lpv", "hinf_pointing"]

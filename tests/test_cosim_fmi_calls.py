@@ -9,10 +9,9 @@ import dataclasses
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
+
 from maglev_lpv.cosim.master import CoSimulation, Slave
 from maglev_lpv.cosim.scenario import Scenario
-from support import scenario
-
 from maglev_lpv.errors import FmuError
 from maglev_lpv.interface import (
     CONTROLLER_FMUS,
@@ -24,6 +23,7 @@ from maglev_lpv.interface import (
     REFERENCE_FMU,
     REFERENCE_OUTPUTS,
 )
+from support import scenario
 
 STOP_S = 60.0  # [s] of each shipped scenario: 601 rows at its 0.1 s step
 

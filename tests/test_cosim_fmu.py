@@ -8,15 +8,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+import maglev_lpv
+from maglev_lpv.cli import main
 from maglev_lpv.cosim.inprocess import control_law, simulate_inprocess
 from maglev_lpv.cosim.master import CoSimulation, parameter_starts
 from maglev_lpv.cosim.metrics import METRIC_KEYS
 from maglev_lpv.cosim.scenario import SCENARIO_DIR, load_scenario, parse_scenario
 from maglev_lpv.cosim.trajectory import COLUMNS
 from maglev_lpv.design.artifacts import read_controller
-
-import maglev_lpv
-from maglev_lpv.cli import main
 from maglev_lpv.errors import FmuError
 from maglev_lpv.interface import CONTROLLER_FMUS
 from maglev_lpv.metadata import environment

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+
 from examples import lead_lag_table, scheduled_table
 from maglev_lpv.cosim.inprocess import (
     SampledController,

@@ -18,10 +18,10 @@ import time
 from pathlib import Path
 
 import pytest
-from maglev_lpv.cosim.master import CoSimulation
-from support import scenario
 
+from maglev_lpv.cosim.master import CoSimulation
 from maglev_lpv.errors import Interrupted
+from support import scenario
 
 STOP_WITHIN = 5.0  # [s] allowed from the signal to the process exit (measured: ~0.1 s)
 TRIES = 3

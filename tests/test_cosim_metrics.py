@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+
 from maglev_lpv.cosim.metrics import (
     METRIC_KEYS,
     compute_metrics,

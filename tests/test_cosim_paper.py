@@ -7,12 +7,12 @@ import math
 from pathlib import Path
 
 import pytest
+
 from examples import lead_lag_table, scheduled_table
 from maglev_lpv.cosim.inprocess import control_law, simulate_inprocess
 from maglev_lpv.cosim.metrics import compute_metrics
 from maglev_lpv.cosim.run import Run
 from maglev_lpv.cosim.scenario import SCENARIO_DIR, load_scenario
-
 from maglev_lpv.metadata import environment_line
 from maglev_lpv.paper.figures import SIGNALS, anti_windup_figure, fig6
 from maglev_lpv.paper.findings import CLUES, direction_rows, fitting_direction, overlap
@@ -142,7 +142,6 @@ def test_run_paper_whole_chain(tmp_path, caplog):
 
 def test_unbrakable_span_is_where_the_disturbance_exceeds_tau_max():
     from maglev_lpv.design.plant import MagLevPlant
-
     from maglev_lpv.paper.findings import unbrakable_span
 
     plant = MagLevPlant(disturbance_scale=1.6)

@@ -3,6 +3,7 @@
 import math
 
 import pytest
+
 from maglev_lpv.cosim.scenario import (
     ScenarioError,
     load_scenario,

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+
 from maglev_lpv.design.analysis import (
     BLOCKS,
     MARGIN_GRID,

@@ -7,6 +7,7 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
+
 from maglev_lpv.design.certificate import (
     PiecewiseLinear,
     brl_gain,
@@ -18,7 +19,6 @@ from maglev_lpv.design.genplant import generalized_plant
 from maglev_lpv.design.hinf import closed_loop, design_scaling, hinf_norm, synthesize_lti
 from maglev_lpv.design.plant import NOMINAL_PLANT
 from maglev_lpv.design.weights import paper_weights
-
 from maglev_lpv.errors import SynthesisError
 
 WEIGHTS = paper_weights()

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+
 from maglev_lpv.design.analysis import feedback_poles
 from maglev_lpv.design.genplant import generalized_plant
 from maglev_lpv.design.hinf import (
@@ -18,7 +19,6 @@ from maglev_lpv.design.hinf import (
 from maglev_lpv.design.lmi import SynthesisSdp, check_lmis, solve_lmis
 from maglev_lpv.design.plant import NOMINAL_PLANT
 from maglev_lpv.design.weights import paper_weights, pointing_point, slewing_point
-
 from maglev_lpv.errors import SynthesisError
 
 POINTS = {"pointing": pointing_point(), "slewing": slewing_point()}

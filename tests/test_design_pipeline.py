@@ -8,6 +8,8 @@ import os
 import control as ct
 import numpy as np
 import pytest
+
+import maglev_lpv
 from maglev_lpv.design import figures
 from maglev_lpv.design.analysis import feedback_poles
 from maglev_lpv.design.artifacts import SCHEMA, read_controller
@@ -15,8 +17,6 @@ from maglev_lpv.design.pipeline import run_design
 from maglev_lpv.design.plant import NOMINAL_PLANT
 from maglev_lpv.design.settings import PAPER_DESIGN
 from maglev_lpv.design.weights import paper_weights
-
-import maglev_lpv
 from maglev_lpv.errors import ParameterError
 from maglev_lpv.metadata import environment
 

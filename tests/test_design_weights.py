@@ -5,6 +5,7 @@ import re
 from dataclasses import replace
 
 import pytest
+
 from maglev_lpv.design.plant import MagLevPlant
 from maglev_lpv.design.weights import (
     DEG,
@@ -13,7 +14,6 @@ from maglev_lpv.design.weights import (
     pointing_point,
     slewing_point,
 )
-
 from maglev_lpv.errors import ParameterError
 
 NAN = float("nan")

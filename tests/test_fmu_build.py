@@ -12,11 +12,11 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 from lxml import etree
+
 from maglev_lpv.design.plant import NOMINAL_PLANT
+from maglev_lpv.errors import ParameterError
 from maglev_lpv.fmu_src.build import build_fmu, build_fmus, fmu_specs
 from support import ALL_FMUS, write_controllers
-
-from maglev_lpv.errors import ParameterError
 
 
 @pytest.fixture(scope="session")

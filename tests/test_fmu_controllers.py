@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy import linalg, signal
+
 from support import LPV_RHO, Fmu, lead_lag, lead_lag_lag, lpv_systems, table
 
 

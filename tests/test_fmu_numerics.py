@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 import pytest
-from maglev_lpv.fmu_src.runtime.numerics import ControllerData, attitude_error, expm, zoh
 from scipy import linalg, signal
+
+from maglev_lpv.fmu_src.runtime.numerics import ControllerData, attitude_error, expm, zoh
 from support import LPV_RHO, lead_lag_lag, lpv_systems, table
 
 

@@ -7,8 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from maglev_lpv.design.plant import NOMINAL_PLANT
 from scipy.integrate import solve_ivp
+
+from maglev_lpv.design.plant import NOMINAL_PLANT
 from support import Fmu
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from support import ALL_FMUS, REFUSED_CALL, Fmu
 
 

@@ -6,15 +6,15 @@ import math
 
 import numpy as np
 import pytest
-from maglev_lpv.cosim.inprocess import sensor_noise
-from maglev_lpv.cosim.master import CoSimulation
-from maglev_lpv.cosim.scenario import parse_scenario
-from maglev_lpv.fmu_src.runtime import controllers as runtime_controllers
-from maglev_lpv.fmu_src.runtime.numerics import _GAMMA, _splitmix64, standard_normal
 from test_cosim_fmu import assert_cosimulation_matches_inprocess
 
 from maglev_lpv import interface
+from maglev_lpv.cosim.inprocess import sensor_noise
+from maglev_lpv.cosim.master import CoSimulation
+from maglev_lpv.cosim.scenario import parse_scenario
 from maglev_lpv.errors import ScenarioError
+from maglev_lpv.fmu_src.runtime import controllers as runtime_controllers
+from maglev_lpv.fmu_src.runtime.numerics import _GAMMA, _splitmix64, standard_normal
 
 SENSOR = {"bias_deg": 0.2, "noise_deg": 0.01, "seed": 12345, "delay_steps": 3}
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from support import DISCARD, REFUSED_CALL, REFUSED_STEP, Fmu
 
 H = 0.1

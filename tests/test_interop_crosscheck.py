@@ -6,15 +6,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import support as common
 from fmpy import read_model_description, simulate_fmu
 from fmpy.cross_check.validate_vendor_repo import validate_repo, validate_test_fmu
 from fmpy.util import read_csv, read_ref_opt_file, validate_result
+
+import support as common
+from maglev_lpv.cli import main
 from maglev_lpv.cosim.crosscheck import model_dir
 from maglev_lpv.cosim.master import CoSimulation
 from maglev_lpv.cosim.run import run_scenario
-
-from maglev_lpv.cli import main
 
 
 @pytest.fixture(scope="session")

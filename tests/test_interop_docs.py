@@ -17,9 +17,10 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from lxml import etree
+
 import support as common
 from importers import compare, read_ecos_csv
-from lxml import etree
 from maglev_lpv.cosim.master import parameter_starts
 from maglev_lpv.cosim.scenario import SCENARIO_DIR
 from maglev_lpv.cosim.ssp import NS

@@ -10,6 +10,7 @@ import json
 
 import numpy as np
 import pytest
+
 import support as common
 from importers import compare, ecos_spec, run_ecos
 from maglev_lpv.cosim.master import CoSimulation

@@ -17,6 +17,7 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
+
 import support as common
 from importers import compare, importer_spec, run_libcosim, to_nanoseconds
 from maglev_lpv.cosim.ssp import NS, OSP_ANNOTATION, export_ssp, osp_base_step

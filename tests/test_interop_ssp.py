@@ -11,11 +11,13 @@ from pathlib import Path
 
 import fmpy
 import pytest
-import support as common
 from fmpy import read_model_description
 from fmpy.ssp.ssd import read_ssd
-from importers import compare, ecos_spec, run_ecos
 from lxml import etree
+
+import support as common
+from importers import compare, ecos_spec, run_ecos
+from maglev_lpv.cli import main
 from maglev_lpv.cosim.scenario import CONTROLLER_FMUS, SCENARIO_DIR
 from maglev_lpv.cosim.ssp import (
     NS,
@@ -30,8 +32,6 @@ from maglev_lpv.cosim.ssp import (
 )
 from maglev_lpv.cosim.topology import CONNECTIONS, SSP_COMPONENTS
 from maglev_lpv.cosim.topology import scenario_parameters as loop_parameters
-
-from maglev_lpv.cli import main
 from maglev_lpv.errors import FmuError, ParameterError
 
 

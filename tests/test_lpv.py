@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+
 from maglev_lpv.design.artifacts import read_controller
 from maglev_lpv.design.certificate import certify
 from maglev_lpv.design.genplant import generalized_plant
@@ -24,7 +25,6 @@ from maglev_lpv.design.plant import NOMINAL_PLANT
 from maglev_lpv.design.settings import PAPER_DESIGN
 from maglev_lpv.design.summary import lpv_entry
 from maglev_lpv.design.weights import DEG, paper_weights
-
 from maglev_lpv.errors import ParameterError, SynthesisError
 
 pytestmark = pytest.mark.slow

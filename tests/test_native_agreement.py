@@ -7,6 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+
 import support
 from maglev_lpv.cosim.master import ORDERS, CoSimulation
 from maglev_lpv.cosim.scenario import SCENARIO_DIR

@@ -11,6 +11,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
+
 from maglev_lpv.fmu_src.build import fmu_specs
 from maglev_lpv.fmu_src.native.compiler import toolchain
 from maglev_lpv.fmu_src.native.fmu import build_native_fmu

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 import support as common
 from importers import compare, importer_spec, read_ecos_csv, run_libcosim
 from maglev_lpv.cosim.master import CoSimulation

@@ -9,9 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.linalg import expm
+
 from maglev_lpv.fmu_src.native.generate import C_DIR
 from maglev_lpv.fmu_src.runtime.numerics import ControllerData, zoh
-from scipy.linalg import expm
 
 HARNESS = r"""
 #include <stdio.h>

@@ -13,12 +13,12 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from maglev_lpv.cosim.scenario import SCENARIO_DIR
-from support import lead_lag, table, write_controllers
 
 from maglev_lpv.cli import main
+from maglev_lpv.cosim.scenario import SCENARIO_DIR
 from maglev_lpv.errors import ParameterError
 from maglev_lpv.outputs import output_folder
+from support import lead_lag, table, write_controllers
 
 QUICK = """controllers = ["hinf_pointing"]
 stop_time_s = 5.0

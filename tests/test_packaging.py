@@ -15,13 +15,13 @@ from collections.abc import Iterable
 from pathlib import Path
 
 import pytest
+
+from maglev_lpv.campaign.spec import CAMPAIGN_DIR
 from maglev_lpv.cosim.scenario import SCENARIO_DIR
+from maglev_lpv.extras import EXTRAS
 from maglev_lpv.fmu_src.build import RUNTIME_DIR
 from maglev_lpv.fmu_src.native.generate import C_DIR
 from sources import ROOT, STAGES, import_graph, import_statements, imported_modules, reachable
-
-from maglev_lpv.campaign.spec import CAMPAIGN_DIR
-from maglev_lpv.extras import EXTRAS
 
 
 @pytest.fixture(scope="module")

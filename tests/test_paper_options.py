@@ -8,16 +8,16 @@ import math
 
 import numpy as np
 import pytest
+
 from maglev_lpv.cosim.inprocess import control_law, simulate_inprocess
 from maglev_lpv.cosim.inprocess import slow_mode_projector as scipy_projector
 from maglev_lpv.cosim.master import CoSimulation, parameter_starts
 from maglev_lpv.cosim.scenario import parse_scenario
 from maglev_lpv.design.artifacts import read_controller
 from maglev_lpv.design.plant import NOMINAL_PLANT, MagLevPlant
+from maglev_lpv.errors import FmuError, ParameterError, ScenarioError
 from maglev_lpv.fmu_src.runtime.numerics import ControllerData, slow_mode_projector
 from support import lead_lag_lag, lpv_systems, table
-
-from maglev_lpv.errors import FmuError, ParameterError, ScenarioError
 
 
 @pytest.fixture(scope="module")

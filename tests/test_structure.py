@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import pytest
+
 from sources import ROOT, STAGES, cycles, import_graph, imported_modules, source_modules
 
 
