@@ -3,10 +3,14 @@
 design → controller files → FMUs → co-simulation → metrics/figures:
 
 >>> import maglev_lpv as m
->>> d = m.design_controllers()                                # doctest: +SKIP
->>> fmus = m.build_fmus(d, "fmus")                            # doctest: +SKIP
->>> runs = m.simulate("paper_ramp_nominal", fmus, controllers=["lpv"])  # doctest: +SKIP
->>> runs[0].metrics["overshoot_pct"]                          # doctest: +SKIP
+>>> d = m.design_controllers()                # the paper's design; no files written
+>>> sorted(d.controllers)
+['hinf_pointing', 'hinf_slewing', 'lpv']
+>>> fmus = m.build_fmus(d, "fmus")            # {model name: .fmu path}
+>>> runs = m.simulate("paper_ramp_nominal", fmus, controllers=["lpv"])
+>>> metrics = runs[0].metrics                 # times in s, angles in deg
+>>> metrics["t_settle_1deg_s"] < 400 and abs(metrics["final_error_deg"]) < 0.1
+True
 
 Subpackages: ``maglev_lpv.design`` (plant, weights, H∞ and LPV synthesis, analysis),
 ``maglev_lpv.fmu_src`` (the FMUs), ``maglev_lpv.cosim`` (master, scenarios, metrics, SSP),

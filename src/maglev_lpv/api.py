@@ -77,11 +77,22 @@ def design_controllers(
 
     Examples
     --------
-    >>> import maglev_lpv as m
-    >>> d = m.design_controllers()                               # doctest: +SKIP
-    >>> K = d.statespace("lpv", rho=0.5)                         # doctest: +SKIP
-    >>> d.lpv.certificate.gamma <= 1.05 * d.lpv.design.gamma     # doctest: +SKIP
+    ``d`` is the paper's design, ``m.design_controllers()`` as in the package's example:
+
+    >>> K = d.statespace("lpv", rho=0.5)   # control.StateSpace, e [rad] → τ_cmd [N·m], at ρ [rad]
+    >>> K.ninputs, K.noutputs
+    (1, 1)
+    >>> f"γ_opt {d.lpv.design.gamma_opt:.3f}, certified {d.lpv.certificate.gamma:.3f}"
+    'γ_opt 1.809, certified 1.709'
+    >>> d.lpv.certificate.gamma <= 1.05 * d.lpv.design.gamma
     True
+    >>> lti = m.design_controllers(lpv=False)   # the two H∞ controllers only
+    >>> sorted(lti.controllers)
+    ['hinf_pointing', 'hinf_slewing']
+    >>> m.design_controllers(grid=1)
+    Traceback (most recent call last):
+        ...
+    maglev_lpv.errors.ParameterError: grid = 1 is invalid: allowed an integer >= 2
     """
     from .design.pipeline import run_design
 
@@ -130,9 +141,12 @@ def build_fmus(
 
     Examples
     --------
-    >>> fmus = m.build_fmus(d, "fmus")                           # doctest: +SKIP
-    >>> sorted(fmus)[0]                                          # doctest: +SKIP
-    'HinfPointingController'
+    >>> fmus = m.build_fmus(d, "fmus")      # d: the design, as in design_controllers
+    >>> sorted(fmus)  # doctest: +NORMALIZE_WHITESPACE
+    ['HinfPointingController', 'HinfSlewingController', 'LpvController', 'MagLevPlant',
+     'SlewReference', 'SwitchingController']
+    >>> fmus["LpvController"].name
+    'LpvController.fmu'
     """
     from .design.pipeline import Design
     from .fmu_src.build import build_fmus as build
@@ -201,8 +215,14 @@ def simulate(
 
     Examples
     --------
-    >>> r = m.simulate("paper_ramp_nominal", fmus, controllers=["lpv"])   # doctest: +SKIP
-    >>> r[0].metrics["t_settle_1deg_s"]                                    # doctest: +SKIP
+    The 10° slew, shortened to 200 s, with the FMUs of ``build_fmus``:
+
+    >>> runs = m.simulate("small_slew_10deg", fmus, ["lpv", "hinf_slewing"], stop_time_s=200)
+    >>> [(r.controller, r.metrics["t_settle_1deg_s"] is not None) for r in runs]
+    [('lpv', True), ('hinf_slewing', False)]
+    >>> t = runs[0].trajectory                 # SI units: s, rad
+    >>> float(t.time[-1]), t.theta.shape
+    (200.0, (2001,))
     """
     from .cosim.master import CoSimulation
     from .cosim.run import run_scenario
@@ -287,9 +307,24 @@ def run_campaign(
 
     Examples
     --------
-    >>> res = m.run_campaign("paper_robustness", fmus, "out/campaign")    # doctest: +SKIP
-    >>> res.table.num_rows, res.report.name                               # doctest: +SKIP
-    (168, 'report.md')
+    A small campaign (the shipped ones run 168 and 800 simulations): the 10° slew, shortened,
+    at two disturbance scales, with the FMUs of ``build_fmus``:
+
+    >>> from pathlib import Path
+    >>> spec = Path("short.toml")
+    >>> _ = spec.write_text('''
+    ... scenario = "small_slew_10deg"
+    ... controllers = ["lpv", "hinf_pointing"]
+    ... [overrides]
+    ... stop_time_s = 200.0
+    ... [parameters]
+    ... plant.disturbance_scale = { grid = [0.0, 1.6] }
+    ... ''')
+    >>> res = m.run_campaign(spec, fmus, "campaign", workers=1)
+    >>> res.total, res.ran, res.failed, res.complete, res.report.name
+    (4, 4, 0, True, 'report.md')
+    >>> m.run_campaign(spec, fmus, "campaign", workers=1).ran   # done: nothing to run again
+    0
     """
     require("campaign", "campaigns")
     from .campaign import job
