@@ -22,7 +22,7 @@ class BuiltFmus:
 
     root: Path
     paths: dict[str, Path]  # model name → .fmu
-    kind: str = "pythonfmu"  # build.KINDS
+    kind: str = "pythonfmu"  # interface.FMU_KINDS
 
     @property
     def folder(self) -> Path:
