@@ -23,10 +23,10 @@ from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import pytest  # noqa: E402
-import support  # noqa: E402
-from maglev_lpv.fmu_src.build import build_fmus  # noqa: E402
 
 import maglev_lpv  # noqa: E402
+import support  # noqa: E402
+from maglev_lpv.fmu_src.build import build_fmus  # noqa: E402
 from maglev_lpv.interface import FMU_KINDS  # noqa: E402
 
 
@@ -100,15 +100,15 @@ def built_kind(request: pytest.FixtureRequest) -> BuiltFmus:
 
 
 def _design_and_build(root: Path) -> None:
-    design = maglev_lpv.design()
+    design = maglev_lpv.design_controllers()
     design.write(root)
     maglev_lpv.build_fmus(design, root / "fmus")
 
 
 @pytest.fixture(scope="session")
 def designed(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Folder with the real design (maglev_lpv.design(), the paper's settings: controllers/,
-    design/) and its pythonfmu FMUs (fmus/), once per run."""
+    """Folder with the real design (maglev_lpv.design_controllers(), the paper's settings:
+    controllers/, design/) and its pythonfmu FMUs (fmus/), once per run."""
     return shared(tmp_path_factory, "design", _design_and_build)
 
 

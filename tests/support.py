@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+from scipy import signal
+
 from importers import SignalAgreement
 from maglev_lpv.cosim.fmi import Instance
 from maglev_lpv.cosim.master import CoSimulation
@@ -18,8 +20,6 @@ from maglev_lpv.cosim.topology import SIGNALS
 from maglev_lpv.cosim.trajectory import Trajectory
 from maglev_lpv.design.artifacts import ControllerTable
 from maglev_lpv.design.plant import NOMINAL_PLANT
-from scipy import signal
-
 from maglev_lpv.interface import FMU_MODELS
 
 J = NOMINAL_PLANT.J

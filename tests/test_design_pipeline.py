@@ -8,6 +8,8 @@ import os
 import control as ct
 import numpy as np
 import pytest
+
+import maglev_lpv
 from maglev_lpv.design import figures
 from maglev_lpv.design.analysis import feedback_poles
 from maglev_lpv.design.artifacts import SCHEMA, read_controller
@@ -15,8 +17,6 @@ from maglev_lpv.design.pipeline import run_design
 from maglev_lpv.design.plant import NOMINAL_PLANT
 from maglev_lpv.design.settings import PAPER_DESIGN
 from maglev_lpv.design.weights import paper_weights
-
-import maglev_lpv
 from maglev_lpv.errors import ParameterError
 from maglev_lpv.metadata import environment
 
@@ -129,7 +129,7 @@ def test_design_object_without_lpv(design_run):
 )
 def test_bad_arguments_rejected(kwargs, field):
     with pytest.raises(ParameterError, match=field):
-        maglev_lpv.design(**kwargs)
+        maglev_lpv.design_controllers(**kwargs)
 
 
 def _write_pid(path):
