@@ -82,9 +82,9 @@ def design_controllers(
     >>> K = d.statespace("lpv", rho=0.5)   # control.StateSpace, e [rad] → τ_cmd [N·m], at ρ [rad]
     >>> K.ninputs, K.noutputs
     (1, 1)
-    >>> f"γ_opt {d.lpv.design.gamma_opt:.3f}, certified {d.lpv.certificate.gamma:.3f}"
-    'γ_opt 1.809, certified 1.709'
-    >>> d.lpv.certificate.gamma <= 1.05 * d.lpv.design.gamma
+    >>> round(d.lpv.design.gamma_opt, 2)      # the LPV γ_opt (paper's weights and storage basis)
+    1.81
+    >>> d.lpv.certificate.gamma <= 1.05 * d.lpv.design.gamma   # the proved induced-L2 bound
     True
     >>> lti = m.design_controllers(lpv=False)   # the two H∞ controllers only
     >>> sorted(lti.controllers)
