@@ -123,9 +123,11 @@ def test_direction_verdict_follows_the_clues(runs):
 
 @pytest.mark.slow
 def test_run_paper_whole_chain(tmp_path, caplog):
-    """design (stand-in) → FMUs → every shipped scenario → figures → report."""
+    """design (stand-in) → FMUs → every shipped scenario → figures → report. With the native
+    FMUs: the chain is the same for both kinds, and the pythonfmu FMUs' 68 runs took about
+    170 s on 2 busy cores; test_native_agreement runs every shipped scenario through both."""
     with caplog.at_level("INFO", logger="maglev_lpv"):
-        report = run_paper(tmp_path, make_design=FakeDesign)
+        report = run_paper(tmp_path, make_design=FakeDesign, kind="native")
     assert "== FMUs: done in" in caplog.text and "[paper_ramp_1p6] switching:" in caplog.text
     entries = json.loads((tmp_path / "runs" / "metrics.json").read_text())
     shipped = sorted(SCENARIO_DIR.glob("*.toml"))
@@ -136,6 +138,7 @@ def test_run_paper_whole_chain(tmp_path, caplog):
     assert {e["disturbance_sign"] for e in entries} == {1.0, -1.0}
     text = report.read_text()
     assert "| nominal | LPV | first reaches θ_final | 225 s |" in text
+    assert {e["provenance"]["fmu_kind"] for e in entries} == {"native"}
     assert (tmp_path / "fig_theta_opposing.png").is_file()
     assert (tmp_path / "fig_anti_windup.png").is_file()
 
