@@ -26,8 +26,9 @@ import numpy as np
 from fmpy import platform, read_model_description
 from fmpy.util import write_csv
 
-from ..interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
-from ..metadata import package_version
+from maglev_lpv.interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
+from maglev_lpv.metadata import package_version
+
 from .fmi import Slave
 from .master import CoSimulation
 from .run import run_scenario

@@ -34,7 +34,7 @@ from fmpy.fmi2 import (
     fmi2ValueReference,
 )
 
-from ..errors import FmuError
+from maglev_lpv.errors import FmuError
 
 FMI2_WARNING = 1
 """Lowest status of an FMU log message the master keeps (fmi2Warning; fmi2OK messages dropped)."""

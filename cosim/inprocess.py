@@ -26,9 +26,10 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.linalg import eig, expm
 
-from ..design.artifacts import ControllerTable, interpolate
-from ..design.plant import MagLevPlant
-from ..interface import SENSOR_PARAMETERS
+from maglev_lpv.design.artifacts import ControllerTable, interpolate
+from maglev_lpv.design.plant import MagLevPlant
+from maglev_lpv.interface import SENSOR_PARAMETERS
+
 from .scenario import Scenario
 from .trajectory import Trajectory
 

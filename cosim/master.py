@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FmuError, Interrupted
-from ..interface import (
+from maglev_lpv.errors import FmuError, Interrupted
+from maglev_lpv.interface import (
     CONTROLLER_DATA,
     CONTROLLER_FMUS,
     CONTROLLER_INPUTS,
@@ -47,6 +47,7 @@ from ..interface import (
     REFERENCE_FMU,
     REFERENCE_OUTPUTS,
 )
+
 from .fmi import FMI2_WARNING, Bus, Slave
 from .scenario import Scenario
 from .stop import StopRequest

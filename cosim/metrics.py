@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from ..design.plant import LEVER_ARM_M
+from maglev_lpv.design.plant import LEVER_ARM_M
+
 from .trajectory import Trajectory
 
 METRIC_KEYS = (

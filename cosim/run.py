@@ -14,9 +14,10 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import FmuError, ParameterError
-from ..interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
-from ..metadata import environment, package_version
+from maglev_lpv.errors import FmuError, ParameterError
+from maglev_lpv.interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
+from maglev_lpv.metadata import environment, package_version
+
 from .master import CoSimulation
 from .metrics import compute_metrics
 from .scenario import Scenario

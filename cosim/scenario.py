@@ -47,10 +47,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..design.plant import MagLevPlant
-from ..errors import ParameterError, ScenarioError
-from ..fields import Fields, read_toml, shipped_or_path
-from ..interface import (
+from maglev_lpv.design.plant import MagLevPlant
+from maglev_lpv.errors import ParameterError, ScenarioError
+from maglev_lpv.fields import Fields, read_toml, shipped_or_path
+from maglev_lpv.interface import (
     CONTROLLER_FMUS,
     MAX_SENSOR_DELAY,
     MAX_SENSOR_SEED,

@@ -26,8 +26,9 @@ from xml.etree import ElementTree as ET
 import numpy as np
 from fmpy import read_model_description
 
-from ..errors import FmuError, ParameterError
-from ..interface import CONTROLLER_FMUS
+from maglev_lpv.errors import FmuError, ParameterError
+from maglev_lpv.interface import CONTROLLER_FMUS
+
 from .scenario import Scenario
 from .topology import CONNECTIONS, PLANT, SIGNALS, component_models, scenario_parameters
 from .trajectory import Trajectory

@@ -21,7 +21,8 @@ t_k = k·h: θ_ref, θ, ω, τ_dist at t_k, the controller outputs at t_k (τ_cm
 
 from __future__ import annotations
 
-from ..interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
+from maglev_lpv.interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
+
 from .scenario import Scenario
 
 REFERENCE, CONTROLLER, PLANT = "reference", "controller", "plant"

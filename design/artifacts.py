@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ParameterError
+from maglev_lpv.errors import ParameterError
 
 SCHEMA = "maglev-lpv/controller/1"
 

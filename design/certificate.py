@@ -21,7 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from ..errors import SynthesisError
+from maglev_lpv.errors import SynthesisError
+
 from .genplant import osborne
 from .hinf import hinf_norm
 from .sdp import AffineSdp, InfeasibleSdp, Solution, block, scal, tr

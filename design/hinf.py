@@ -17,7 +17,8 @@ from pathlib import Path
 import control as ct
 import numpy as np
 
-from ..errors import SynthesisError
+from maglev_lpv.errors import SynthesisError
+
 from .genplant import (
     GenPlant,
     Scaling,

@@ -31,7 +31,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import SynthesisError
+from maglev_lpv.errors import SynthesisError
+
 from .artifacts import interpolate
 from .genplant import GenPlant
 from .sdp import AffineSdp, InfeasibleSdp, block, scal, tr

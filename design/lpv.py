@@ -18,7 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import SynthesisError
+from maglev_lpv.errors import SynthesisError
+
 from .analysis import loop_margins
 from .artifacts import ControllerTable
 from .certificate import Certificate, certify

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..errors import ParameterError
+from maglev_lpv.errors import ParameterError
 
 THRUST_PAIR_N = 30e-6  # thrust of one electrospray thruster pair [N]
 LEVER_ARM_M = 0.21  # lever arm of a thruster pair [m]

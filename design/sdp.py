@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import CLARABEL
 
-from ..errors import SynthesisError
+from maglev_lpv.errors import SynthesisError
 
 
 def tr(M: np.ndarray) -> np.ndarray:

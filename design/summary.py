@@ -11,7 +11,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..metadata import environment
+from maglev_lpv.metadata import environment
+
 from .weights import ScheduledWeights
 
 if TYPE_CHECKING:

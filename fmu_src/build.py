@@ -9,8 +9,9 @@ from __future__ import annotations
 from collections.abc import Iterable
 from pathlib import Path
 
-from ..errors import ParameterError
-from ..interface import FMU_KINDS
+from maglev_lpv.errors import ParameterError
+from maglev_lpv.interface import FMU_KINDS
+
 from .native.fmu import build_native_fmus
 from .pythonfmu_build import build_pythonfmu_fmus
 from .specs import checked_specs

@@ -21,7 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.etree.ElementTree import Element
 
-from ..metadata import package_version
+from maglev_lpv.metadata import package_version
+
 from .specs import FmuSpec
 
 log = logging.getLogger(__name__)

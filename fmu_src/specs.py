@@ -10,11 +10,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ..design.analysis import feedback_poles
-from ..design.artifacts import ControllerTable, read_controller
-from ..design.plant import NOMINAL_PLANT, MagLevPlant
-from ..errors import ParameterError
-from ..interface import CONTROLLER_DATA, CONTROLLER_FMUS, PAPER_RAMP, PLANT_FMU, REFERENCE_FMU
+from maglev_lpv.design.analysis import feedback_poles
+from maglev_lpv.design.artifacts import ControllerTable, read_controller
+from maglev_lpv.design.plant import NOMINAL_PLANT, MagLevPlant
+from maglev_lpv.errors import ParameterError
+from maglev_lpv.interface import (
+    CONTROLLER_DATA,
+    CONTROLLER_FMUS,
+    PAPER_RAMP,
+    PLANT_FMU,
+    REFERENCE_FMU,
+)
 
 log = logging.getLogger(__name__)
 

@@ -1,11 +1,14 @@
 """The package's structure, checked on the source: no import cycle, the layering between the
-stages, no API name that hides a module, no absolute imports of the stage folders."""
+stages, no API name that hides a module, absolute imports across stage folders and relative
+ones inside one."""
 
 from __future__ import annotations
 
+import ast
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -112,9 +115,31 @@ def test_design_imports_no_later_stage(src):
     assert not bad, bad
 
 
-def test_no_absolute_imports_of_the_stages_inside_the_package():
-    for folder in STAGES.values():
-        for src in folder.rglob("*.py"):
-            text = src.read_text()
-            for top in ("design", "cosim", "fmu_src", "maglev_lpv"):
-                assert f"\nfrom {top}." not in text and f"\nimport {top}." not in text, src
+def stage_folder(path: Path) -> Path:
+    """The stage folder a source file lies in (design/, cosim/, fmu_src/ or src/maglev_lpv/)."""
+    return next(folder for folder in STAGES.values() if path.is_relative_to(folder))
+
+
+def test_imports_are_absolute_across_stage_folders_and_relative_inside_one():
+    """Across the package-dir mapping a relative import (``from ..errors`` in design/) resolves
+    to another folder with nothing on disk to show it: those are absolute; inside one stage
+    folder they are relative. (The FMU runtime is copied into every FMU under another package
+    name: it imports only itself, relatively.)"""
+    modules = source_modules()
+    folders = {name: stage_folder(path) for name, path in modules.items()}
+    bad = []
+    for module, path in modules.items():
+        package = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.ImportFrom):
+                continue
+            base = package[: len(package) - node.level + 1] if node.level else []
+            target = ".".join([*base, node.module] if node.module else base)
+            if target not in modules:
+                continue  # not one of ours
+            where = f"{path.relative_to(ROOT)}:{node.lineno}"
+            if node.level and folders[target] != folders[module]:
+                bad.append(f"{where}: relative import of another folder's {target}")
+            elif not node.level and folders[target] == folders[module]:
+                bad.append(f"{where}: absolute import of {target} from its own folder")
+    assert not bad, bad

@@ -13,7 +13,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from ...errors import FmuError
+from maglev_lpv.errors import FmuError
 
 PLATFORMS = ("linux64", "win64", "darwin64")
 """FMI 2.0 binary folders the builder can produce."""

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import fmpy
 
-from ...errors import FmuError
+from maglev_lpv.errors import FmuError
+
 from ..specs import FmuSpec
 from . import generate
 from .compiler import PLATFORMS, Toolchain, compile_binary, toolchain

@@ -10,8 +10,9 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 import numpy as np
 
-from ...interface import PLANT_FMU, REFERENCE_FMU
-from ...metadata import package_version
+from maglev_lpv.interface import PLANT_FMU, REFERENCE_FMU
+from maglev_lpv.metadata import package_version
+
 from ..pythonfmu_build import model_description
 from ..runtime.controllers import MAX_SENSOR_DELAY
 from ..runtime.numerics import ControllerData

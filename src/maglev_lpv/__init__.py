@@ -19,8 +19,9 @@ Subpackages: ``maglev_lpv.design`` (plant, weights, H∞ and LPV synthesis, anal
 
 from __future__ import annotations
 
+from maglev_lpv.design.settings import PAPER_DESIGN, DesignSettings
+
 from .api import build_fmus, campaigns, design_controllers, run_campaign, scenarios, simulate
-from .design.settings import PAPER_DESIGN, DesignSettings
 from .errors import (
     CampaignError,
     FmuError,

@@ -12,19 +12,21 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .design.settings import PAPER_DESIGN, DesignSettings, Structure
+from maglev_lpv.design.settings import PAPER_DESIGN, DesignSettings, Structure
+
 from .errors import FmuError, ParameterError, ScenarioError
 from .extras import require
 from .interface import CONTROLLER_FMUS, FMU_KINDS
 from .outputs import output_folder
 
 if TYPE_CHECKING:
+    from maglev_lpv.cosim.run import Run
+    from maglev_lpv.cosim.scenario import Scenario
+    from maglev_lpv.design.pipeline import Design
+    from maglev_lpv.design.plant import MagLevPlant
+    from maglev_lpv.design.weights import ScheduledWeights
+
     from .campaign.job import CampaignResult
-    from .cosim.run import Run
-    from .cosim.scenario import Scenario
-    from .design.pipeline import Design
-    from .design.plant import MagLevPlant
-    from .design.weights import ScheduledWeights
 
 log = logging.getLogger(__name__)
 
@@ -94,7 +96,7 @@ def design_controllers(
         ...
     maglev_lpv.errors.ParameterError: grid = 1 is invalid: allowed an integer >= 2
     """
-    from .design.pipeline import run_design
+    from maglev_lpv.design.pipeline import run_design
 
     for name, value in (("nu", nu), ("backoff", backoff)):
         ok = isinstance(value, int | float) and math.isfinite(value)
@@ -148,13 +150,13 @@ def build_fmus(
     >>> fmus["LpvController"].name
     'LpvController.fmu'
     """
-    from .design.pipeline import Design
-    from .fmu_src.build import build_fmus as build
+    from maglev_lpv.design.pipeline import Design
+    from maglev_lpv.fmu_src.build import build_fmus as build
 
     if platforms is not None and kind != "native":
         raise ParameterError(f"platforms are for kind 'native' only, got kind {kind!r}")
     if platforms is not None:
-        from .fmu_src.native.compiler import toolchain
+        from maglev_lpv.fmu_src.native.compiler import toolchain
 
         for p in platforms:  # a platform asked for by name: its compiler before any work
             if not toolchain(p).available:
@@ -224,9 +226,9 @@ def simulate(
     >>> float(t.time[-1]), t.theta.shape
     (200.0, (2001,))
     """
-    from .cosim.master import CoSimulation
-    from .cosim.run import run_scenario
-    from .cosim.scenario import resolve_scenario
+    from maglev_lpv.cosim.master import CoSimulation
+    from maglev_lpv.cosim.run import run_scenario
+    from maglev_lpv.cosim.scenario import resolve_scenario
 
     sc = resolve_scenario(scenario)
     if overrides:
@@ -258,7 +260,7 @@ def scenarios() -> list[str]:
     >>> "paper_ramp_nominal" in m.scenarios()
     True
     """
-    from .cosim.scenario import scenario_names
+    from maglev_lpv.cosim.scenario import scenario_names
 
     return scenario_names()
 

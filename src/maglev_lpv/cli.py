@@ -15,9 +15,10 @@ import sys
 import threading
 from pathlib import Path
 
-from .design.settings import PAPER_DESIGN, STRUCTURES
+from maglev_lpv.design.settings import PAPER_DESIGN, STRUCTURES
+from maglev_lpv.fmu_src.native.compiler import PLATFORMS
+
 from .errors import Interrupted, MaglevError
-from .fmu_src.native.compiler import PLATFORMS
 from .interface import FMU_KINDS
 from .outputs import output_file, output_folder
 
@@ -43,9 +44,10 @@ def _build_fmus(args: argparse.Namespace) -> int:
 
 
 def _simulate(args: argparse.Namespace) -> int:
+    from maglev_lpv.cosim.run import check_fmus, read_metrics, write_runs
+    from maglev_lpv.cosim.scenario import resolve_scenario
+
     from .api import simulate
-    from .cosim.run import check_fmus, read_metrics, write_runs
-    from .cosim.scenario import resolve_scenario
 
     scenario = resolve_scenario(args.scenario)
     fmus = Path(args.fmus)
@@ -80,8 +82,8 @@ def _campaign(args: argparse.Namespace) -> int:
 
 
 def _export_ssp(args: argparse.Namespace) -> int:
-    from .cosim.scenario import resolve_scenario
-    from .cosim.ssp import export_ssp
+    from maglev_lpv.cosim.scenario import resolve_scenario
+    from maglev_lpv.cosim.ssp import export_ssp
 
     scenario = resolve_scenario(args.scenario)
     with output_file(Path(args.out), inputs=[Path(args.fmus)]) as tmp:
@@ -91,7 +93,7 @@ def _export_ssp(args: argparse.Namespace) -> int:
 
 
 def _export_crosscheck(args: argparse.Namespace) -> int:
-    from .cosim.crosscheck import DEFAULT_SCENARIO, export_crosscheck
+    from maglev_lpv.cosim.crosscheck import DEFAULT_SCENARIO, export_crosscheck
 
     scenario = Path(args.scenario) if args.scenario else DEFAULT_SCENARIO
     with output_folder(Path(args.out), inputs=[Path(args.fmus)]) as tmp:

@@ -28,10 +28,11 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from ..cosim.master import CoSimulation
-from ..cosim.metrics import settle_time
-from ..cosim.run import run_one
-from ..cosim.scenario import Scenario
+from maglev_lpv.cosim.master import CoSimulation
+from maglev_lpv.cosim.metrics import settle_time
+from maglev_lpv.cosim.run import run_one
+from maglev_lpv.cosim.scenario import Scenario
+
 from ..errors import CampaignError
 from .results import BAND_KEY, FAILED, OK
 from .samples import Sample

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from ..cosim.run import check_fmus
+from maglev_lpv.cosim.run import check_fmus
+
 from ..errors import CampaignError
 from ..outputs import check_output, locked
 from .execute import client, execute

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..cosim.scenario import PLANT_KEYS, REFERENCE_KEYS, SENSOR_KEYS
+from maglev_lpv.cosim.scenario import PLANT_KEYS, REFERENCE_KEYS, SENSOR_KEYS
+
 from ..errors import CampaignError
 from ..interface import CONTROLLER_FMUS, SENSOR_PARAMETERS
 

@@ -24,8 +24,9 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..cosim.metrics import METRIC_KEYS
-from ..cosim.run import file_sha256
+from maglev_lpv.cosim.metrics import METRIC_KEYS
+from maglev_lpv.cosim.run import file_sha256
+
 from ..errors import CampaignError
 from ..interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
 from ..metadata import environment, package_version

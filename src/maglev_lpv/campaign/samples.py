@@ -13,8 +13,9 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import norm
 
-from ..cosim.fmi import model_variables, typed_parameter
-from ..cosim.scenario import Scenario
+from maglev_lpv.cosim.fmi import model_variables, typed_parameter
+from maglev_lpv.cosim.scenario import Scenario
+
 from ..errors import CampaignError, FmuError
 from ..interface import CONTROLLER_FMUS, MAX_SENSOR_SEED
 from .parameters import AUTHORITY, TABLES, ParameterName

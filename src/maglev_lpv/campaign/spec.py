@@ -59,7 +59,8 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import norm
 
-from ..cosim.scenario import Scenario, parse_scenario, resolve_scenario
+from maglev_lpv.cosim.scenario import Scenario, parse_scenario, resolve_scenario
+
 from ..errors import CampaignError, ScenarioError
 from ..fields import Fields, read_toml, shipped_or_path
 from ..interface import CONTROLLER_FMUS

@@ -10,7 +10,8 @@ import numpy as np
 import pyarrow as pa
 from scipy.stats import norm
 
-from ..cosim.scenario import resolve_scenario
+from maglev_lpv.cosim.scenario import resolve_scenario
+
 from ..interface import CONTROLLER_FMUS
 from ..paper.numbers import HIGH, PRINTED, RAMPS
 from .results import BAND_KEY

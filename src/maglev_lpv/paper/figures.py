@@ -12,7 +12,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..cosim.run import Run  # noqa: E402
+from maglev_lpv.cosim.run import Run  # noqa: E402
+
 from .numbers import (  # noqa: E402
     DIRECTIONS,
     FIG6_THETA_AXIS_DEG,

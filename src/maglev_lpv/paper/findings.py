@@ -10,9 +10,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..cosim.metrics import saturation_intervals
-from ..cosim.run import Run
-from ..design.plant import MagLevPlant
+from maglev_lpv.cosim.metrics import saturation_intervals
+from maglev_lpv.cosim.run import Run
+from maglev_lpv.design.plant import MagLevPlant
+
 from .numbers import (
     DIRECTIONS,
     FIG6_THETA_AXIS_DEG,

@@ -10,11 +10,12 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from maglev_lpv.cosim.master import CoSimulation
+from maglev_lpv.cosim.run import Run, run_scenario, write_runs
+from maglev_lpv.cosim.scenario import load_scenario, shipped_scenarios
+from maglev_lpv.design.settings import PAPER_DESIGN
+
 from ..api import build_fmus, design_controllers
-from ..cosim.master import CoSimulation
-from ..cosim.run import Run, run_scenario, write_runs
-from ..cosim.scenario import load_scenario, shipped_scenarios
-from ..design.settings import PAPER_DESIGN
 from .figures import SIGNALS, anti_windup_figure, fig6
 from .numbers import DIRECTIONS, HIGH, NOMINAL, OPPOSING, RAMPS
 from .report import write_report

@@ -10,11 +10,12 @@ import math
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from ..cosim.fmi import parameter_starts
-from ..cosim.run import Run
-from ..cosim.scenario import SCENARIO_DIR
-from ..design.plant import NOMINAL_PLANT
-from ..design.settings import PAPER_DESIGN
+from maglev_lpv.cosim.fmi import parameter_starts
+from maglev_lpv.cosim.run import Run
+from maglev_lpv.cosim.scenario import SCENARIO_DIR
+from maglev_lpv.design.plant import NOMINAL_PLANT
+from maglev_lpv.design.settings import PAPER_DESIGN
+
 from ..interface import CONTROLLER_FMUS
 from ..metadata import environment_line, package_version
 from .findings import (

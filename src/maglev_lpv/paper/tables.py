@@ -6,8 +6,9 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from ..cosim.metrics import saturation_intervals, settle_time
-from ..cosim.run import Run
+from maglev_lpv.cosim.metrics import saturation_intervals, settle_time
+from maglev_lpv.cosim.run import Run
+
 from .numbers import NAMES
 
 
