@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from support import ecos_available
+
 
 @pytest.fixture(scope="session")
 def fmus(built):
@@ -43,14 +45,6 @@ print(json.dumps({"theta": sim.get_real("maglevplant::theta"),
 sim.terminate()
 sim.free()
 """
-
-
-def ecos_available() -> bool:
-    try:
-        import ecospy  # noqa: F401
-    except (ImportError, OSError):  # OSError: libtbb12 missing (see .ci/setup)
-        return False
-    return True
 
 
 @pytest.mark.skipif(not ecos_available(), reason="ecospy (or its libtbb12) not installed")
