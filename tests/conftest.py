@@ -71,8 +71,8 @@ def fmu_paths(folder: Path) -> dict[str, Path]:
     return {p.stem: p for p in sorted(folder.glob("*.fmu"))}
 
 
-def _build_test_fmus(root: Path, **kind) -> None:
-    build_fmus(support.write_controllers(root / "controllers"), root / "fmus", **kind)
+def _build_test_fmus(root: Path, **options) -> None:
+    build_fmus(support.write_controllers(root / "controllers"), root / "fmus", **options)
 
 
 @pytest.fixture(scope="session")

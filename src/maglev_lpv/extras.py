@@ -22,10 +22,9 @@ def missing(extra: str) -> list[str]:
 
 def require(extra: str, what: str) -> None:
     """MissingExtraError naming the extra if any module of `extra` is not installed; `what`
-    says what needs it (e.g. "campaigns")."""
+    (plural) says what needs it (e.g. "campaigns")."""
     absent = missing(extra)
     if absent:
         raise MissingExtraError(
-            f"{what} need{'s' if not what.endswith('s') else ''} {', '.join(absent)} "
-            f"(not installed): pip install 'maglev-lpv[{extra}]'"
+            f"{what} need {', '.join(absent)} (not installed): pip install 'maglev-lpv[{extra}]'"
         )

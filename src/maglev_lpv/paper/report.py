@@ -256,8 +256,9 @@ def fmu_kind(runs: Iterable[Run]) -> str:
 
 def _environment_lines(runs: dict[tuple[str, str], Run], summary: dict) -> list[str]:
     """The environment of the runs in one line (and the design's, where it differs)."""
-    run_envs = [r.provenance["environment"] for r in runs.values() if "environment" in r.provenance]
-    run_env = run_envs[0] if run_envs else None
+    run_env = next(
+        (r.provenance["environment"] for r in runs.values() if "environment" in r.provenance), None
+    )
     lines = [f"Environment: {environment_line(run_env)}."]
     design_env = summary.get("environment")
     if design_env and design_env != run_env:
