@@ -31,12 +31,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from maglev_lpv.errors import SynthesisError
+from maglev_lpv.errors import ParameterError, SynthesisError
 
 from .artifacts import interpolate
 from .genplant import GenPlant
 from .sdp import AffineSdp, InfeasibleSdp, block, scal, tr
-from .settings import Structure
+from .settings import BASES, Structure
 
 log = logging.getLogger(__name__)
 
@@ -83,6 +83,13 @@ class Basis:
 
 
 CONSTANT_BASIS = Basis(powers=(0,))
+
+
+def named_basis(name: str, rho_scale: float) -> Basis:
+    """The basis called `name` in BASES, of r = ρ/rho_scale [rad]."""
+    if name not in BASES:
+        raise ParameterError(f"basis = {name!r}: must be one of {', '.join(BASES)}")
+    return Basis(BASES[name], rho_scale=rho_scale)
 
 
 @dataclass

@@ -25,7 +25,7 @@ from .artifacts import ControllerTable
 from .certificate import Certificate, certify
 from .genplant import GenPlant, Scaling, generalized_plant
 from .hinf import STORAGE_BOUND, closed_loop, design_scaling, hinf_norm
-from .lmi import Basis, LmiSolution, SynthesisSdp, solve_lmis
+from .lmi import Basis, LmiSolution, SynthesisSdp, named_basis, solve_lmis
 from .plant import MagLevPlant, require
 from .settings import PAPER_DESIGN, REPRESENTATIONS, DesignSettings, Representation, Structure
 from .weights import ScheduledWeights
@@ -91,7 +91,7 @@ def synthesize_lpv(
 
     structure "both" lets X and Y vary and builds the controller at ρ̇ = 0 (the certificate then
     proves what the table achieves); "Y_const"/"X_const" give a controller that is ρ̇-free
-    within the synthesis LMIs themselves. basis: default powers PAPER_DESIGN.basis_powers of
+    within the synthesis LMIs themselves. basis: default the paper's {1, r², r⁴},
     r = ρ/ρ_a. representation "grid": the table holds the controller at the synthesis grid
     points; "dense": the reconstruction formula at table_points evenly spaced ρ.
     frozen_gamma: the frozen LTI optima at the grid points if already known (the design
@@ -108,7 +108,7 @@ def synthesize_lpv(
         representation,
         " or ".join(REPRESENTATIONS),
     )
-    basis = basis or Basis(PAPER_DESIGN.basis_powers, rho_scale=weights.rho_a)
+    basis = basis or named_basis(PAPER_DESIGN.basis, weights.rho_a)
     times: dict[str, float] = {}
     t0 = time.perf_counter()
     rho = weights.grid(grid_points)
@@ -314,7 +314,7 @@ def certified_lpv(
         settings.grid_points,
         settings.nu,
         settings.structure,
-        basis=Basis(settings.basis_powers, rho_scale=weights.rho_a),
+        basis=named_basis(settings.basis, weights.rho_a),
         backoff=settings.backoff,
         table_points=settings.table_points,
         representation=settings.representation,

@@ -29,7 +29,7 @@ from .artifacts import ControllerTable
 from .hinf import SS, LtiDesign, slycot_hinfsyn, synthesize_lti
 from .lpv import CertifiedLpv, certified_lpv
 from .plant import NOMINAL_PLANT, MagLevPlant, require
-from .settings import PAPER_DESIGN, DesignSettings
+from .settings import BASES, PAPER_DESIGN, DesignSettings
 from .summary import design_summary, write_summary
 from .weights import DesignPoint, ScheduledWeights, paper_weights
 
@@ -297,6 +297,7 @@ def run_design(
         settings.nu,
         "a finite rate bound >= 0 [rad/s]",
     )
+    require(settings.basis in BASES, "basis", settings.basis, " or ".join(BASES))
     t_start = time.perf_counter()
     times: dict[str, float] = {}
 

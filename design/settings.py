@@ -11,7 +11,12 @@ Structure = Literal["Y_const", "X_const", "both"]
 STRUCTURES: tuple[Structure, ...] = ("both", "X_const", "Y_const")
 Representation = Literal["grid", "dense"]
 REPRESENTATIONS: tuple[Representation, ...] = ("grid", "dense")
-PAPER_BASIS = (0, 2, 4)  # the paper's storage functions p0 + p1 ρ² + p2 ρ⁴
+BasisName = Literal["paper", "quartic"]
+# the storage functions' bases by name, as powers of r = ρ/ρ_a
+BASES: dict[BasisName, tuple[int, ...]] = {
+    "paper": (0, 2, 4),  # the paper's p0 + p1 ρ² + p2 ρ⁴
+    "quartic": (0, 1, 2, 3, 4),  # the full quartic
+}
 
 
 @dataclass(frozen=True)
@@ -20,19 +25,20 @@ class DesignSettings:
 
     nu: rate bound |ρ̇| ≤ ν of the LPV synthesis and certificate [rad/s] (paper: 0.1 °/s);
     grid_points: LPV synthesis grid over [ρ_p, ρ_a] (paper: 20); structure: which LPV storage
-    functions vary with ρ (see design.lmi); basis_powers: the storage functions' basis, powers of
-    r = ρ/ρ_a; backoff: LPV γ = backoff·γ_opt before the controller is built; lti_backoff: the
-    same for the LTI H∞ controllers; representation: the shipped LPV controller table, "grid" (the
-    controller at the synthesis grid points, linear in ρ between them, as a grid-based LPVTools
-    controller) or "dense" (the reconstruction formula at table_points ρ); check_points: the
-    frozen checks (H∞ norms, poles, margins) run on this many evenly spaced ρ; check_tolerance:
-    certificate and frozen norms must stay ≤ check_tolerance·γ.
+    functions vary with ρ (see design.lmi); basis: the storage functions' basis, a name in BASES
+    (the paper's {1, r², r⁴}, r = ρ/ρ_a); backoff: LPV γ = backoff·γ_opt before the controller
+    is built; lti_backoff: the same for the LTI H∞ controllers; representation: the shipped LPV
+    controller table, "grid" (the controller at the synthesis grid points, linear in ρ between
+    them, as a grid-based LPVTools controller) or "dense" (the reconstruction formula at
+    table_points ρ); check_points: the frozen checks (H∞ norms, poles, margins) run on this many
+    evenly spaced ρ; check_tolerance: certificate and frozen norms must stay ≤
+    check_tolerance·γ.
     """
 
     nu: float = math.radians(0.1)
     grid_points: int = 20
     structure: Structure = "both"
-    basis_powers: tuple[int, ...] = PAPER_BASIS
+    basis: BasisName = "paper"
     backoff: float = 1.05
     lti_backoff: float = 1.02
     # "grid": measured better in the time domain in both disturbance directions (τ_d opposing,

@@ -169,6 +169,7 @@ def design_summary(design: Design) -> dict:
             "nu_deg_s": design.settings.nu_deg_s,
             "grid_points": design.settings.grid_points,
             "structure": design.settings.structure,
+            "basis": design.settings.basis,
             "backoff": design.settings.backoff,
         },
         "times_s": design.times,

@@ -12,7 +12,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from maglev_lpv.design.settings import PAPER_DESIGN, DesignSettings, Structure
+from maglev_lpv.design.settings import PAPER_DESIGN, BasisName, DesignSettings, Structure
 
 from .errors import FmuError, ParameterError, ScenarioError
 from .extras import require
@@ -39,6 +39,7 @@ def design_controllers(
     structure: Structure = PAPER_DESIGN.structure,
     backoff: float = PAPER_DESIGN.backoff,
     lpv: bool = True,
+    basis: BasisName = PAPER_DESIGN.basis,
 ) -> Design:
     """Design the pointing and slewing H∞ controllers and the certified LPV controller.
 
@@ -61,6 +62,9 @@ def design_controllers(
         The LPV controller is built at γ = backoff·γ_opt.
     lpv : bool
         False skips the LPV synthesis (LTI controllers only).
+    basis : {"paper", "quartic"}
+        The LPV storage functions' basis in r = ρ/ρ_a: the paper's {1, r², r⁴} or the full
+        quartic {1, r, r², r³, r⁴} (``maglev_lpv.design.settings.BASES``).
 
     Returns
     -------
@@ -105,7 +109,7 @@ def design_controllers(
     if not (isinstance(grid, int) and grid >= 2):
         raise ParameterError(f"grid = {grid!r} is invalid: allowed an integer >= 2")
     settings = DesignSettings(
-        nu=float(nu), grid_points=grid, structure=structure, backoff=float(backoff)
+        nu=float(nu), grid_points=grid, structure=structure, backoff=float(backoff), basis=basis
     )
     return run_design(plant, weights, settings, lpv=lpv)
 

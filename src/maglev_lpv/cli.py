@@ -15,7 +15,7 @@ import sys
 import threading
 from pathlib import Path
 
-from maglev_lpv.design.settings import PAPER_DESIGN, STRUCTURES
+from maglev_lpv.design.settings import BASES, PAPER_DESIGN, STRUCTURES
 from maglev_lpv.fmu_src.native.compiler import PLATFORMS
 
 from .errors import Interrupted, MaglevError
@@ -31,7 +31,9 @@ def _design(args: argparse.Namespace) -> int:
     with output_folder(Path(args.out), keep=True) as tmp:
         for own in ("controllers", "design"):  # this command's outputs: none of them kept
             shutil.rmtree(tmp / own, ignore_errors=True)
-        d = design_controllers(nu=math.radians(args.nu), grid=args.grid, structure=args.structure)
+        d = design_controllers(
+            nu=math.radians(args.nu), grid=args.grid, structure=args.structure, basis=args.basis
+        )
         d.write(tmp)
     return 0
 
@@ -135,6 +137,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=PAPER_DESIGN.structure,
         help="LPV storage functions: 'both' vary (controller built at ρ̇ = 0, proven by the "
         "closed-loop certificate) or X or Y constant (ρ̇-free within the synthesis LMIs)",
+    )
+    d.add_argument(
+        "--basis",
+        choices=tuple(BASES),
+        default=PAPER_DESIGN.basis,
+        help="LPV storage functions' basis in r = ρ/ρ_a: 'paper' {1, r², r⁴} (default) or "
+        "'quartic' {1, r, r², r³, r⁴}",
     )
     d.set_defaults(func=_design)
 
