@@ -5,7 +5,8 @@
 2. Frozen-grid comparison LMI vs slycot γ at every synthesis grid point ρ_i.
 3. The certified LPV controller (design.lpv.certified_lpv): synthesis, certificate, dense checks.
 run_design does no file I/O; Design.write(out) writes out/controllers/*.json (design.artifacts
-schema), out/design/summary.json (design.summary) and out/design/*.png.
+schema), out/controllers/design.toml (the design file, if the design has one), out/design/
+summary.json (design.summary) and out/design/*.png.
 
 An LTI controller table holds one ρ entry: its design point's ρ (ρ_p for pointing, ρ_a for
 slewing). It is documentary only: a one-entry table is the same controller at every ρ.
@@ -23,9 +24,12 @@ from pathlib import Path
 import control as ct
 import numpy as np
 
+from maglev_lpv.errors import SynthesisError
+
 from . import figures
 from .analysis import margins
 from .artifacts import ControllerTable
+from .designfile import DESIGN_FILE_NAME, DesignFile
 from .hinf import SS, LtiDesign, slycot_hinfsyn, synthesize_lti
 from .lpv import CertifiedLpv, certified_lpv
 from .plant import NOMINAL_PLANT, MagLevPlant, require
@@ -80,6 +84,8 @@ class Design:
     frozen_grid: list[dict]
     lpv: CertifiedLpv | None
     times: dict[str, float] = field(default_factory=dict)
+    design_file: DesignFile | None = None  # the file plant, weights and settings came from
+    overrides: dict[str, object] = field(default_factory=dict)  # settings not the file's
 
     @property
     def controllers(self) -> dict[str, ControllerTable]:
@@ -108,6 +114,8 @@ class Design:
         out = Path(out)
         for name, table in self.controllers.items():
             table.write(out / "controllers" / f"{name}.json")
+        if self.design_file is not None:  # the FMU builder takes the plant from it
+            (out / "controllers" / DESIGN_FILE_NAME).write_text(self.design_file.text)
         summary = self.summary()
         summary["figures"] = [str(p.relative_to(out)) for p in self.figures(out / "design")]
         path = write_summary(out / "design", summary)
@@ -280,13 +288,18 @@ def run_design(
     weights: ScheduledWeights | None = None,
     settings: DesignSettings = PAPER_DESIGN,
     lpv: bool = True,
+    design_file: DesignFile | None = None,
+    overrides: dict[str, object] | None = None,
 ) -> Design:
     """Run the design (no file I/O): LTI controllers, frozen grid, certified LPV controller.
 
     plant: default the nominal MagLev plant; weights: default the paper's weights for the
     plant's τ_max; settings: rate bound, grid, structure, back-off (default the paper's);
-    lpv=False skips the LPV synthesis. Raises SynthesisError when an SDP fails or the LPV
-    controller fails its certificate or checks.
+    lpv=False skips the LPV synthesis; design_file: the design file these came from (it
+    travels with the design: summary.json, controllers/design.toml), overrides: the settings
+    given instead of the file's (file keys → values, recorded). Raises SynthesisError when an
+    SDP fails (naming the design point and the solver status) or the LPV controller fails its
+    certificate or checks.
     """
     plant = NOMINAL_PLANT if plant is None else plant
     weights = paper_weights(tau_max=plant.tau_max) if weights is None else weights
@@ -307,14 +320,16 @@ def run_design(
 
     t0 = time.perf_counter()
     log.info("== LTI H∞ controllers (LMI, slycot reference)")
-    lti = {
-        "hinf_pointing": design_lti(
-            plant, "hinf_pointing", weights.pointing, weights.rho_p, settings.lti_backoff
-        ),
-        "hinf_slewing": design_lti(
-            plant, "hinf_slewing", weights.slewing, weights.rho_a, settings.lti_backoff
-        ),
-    }
+    where = f"{design_file.source}: " if design_file else ""
+    lti = {}
+    for name, point, rho0 in (
+        ("hinf_pointing", weights.pointing, weights.rho_p),
+        ("hinf_slewing", weights.slewing, weights.rho_a),
+    ):
+        try:
+            lti[name] = design_lti(plant, name, point, rho0, settings.lti_backoff)
+        except SynthesisError as e:
+            raise SynthesisError(f"{where}{name.split('_')[1]} design point: {e}") from e
     step("lti_synthesis", t0)
 
     t0 = time.perf_counter()
@@ -336,8 +351,13 @@ def run_design(
         )
         # the frozen grid above solved the frozen LTI problems already: not again
         frozen = np.array([row["gamma_lmi"] for row in grid])
-        certified = certified_lpv(plant, weights, settings, frozen_gamma=frozen)
+        try:
+            certified = certified_lpv(plant, weights, settings, frozen_gamma=frozen)
+        except SynthesisError as e:
+            raise SynthesisError(f"{where}LPV synthesis between the design points: {e}") from e
         step("lpv", t0)
     times["total"] = time.perf_counter() - t_start
     log.info("== design done in %.2f s", times["total"])
-    return Design(plant, weights, settings, lti, grid, certified, times)
+    return Design(
+        plant, weights, settings, lti, grid, certified, times, design_file, dict(overrides or {})
+    )

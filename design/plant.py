@@ -5,9 +5,10 @@ J θ̈ = sat(τ_cmd) + τ_d,   τ_d = σ · s · (τ_d0 + τ_d1 sin θ)
 σ = +1 is the disturbance as the paper prints it (it pushes along a 0 → 180° slew); σ = −1 opposes
 that slew, the direction that the paper's simulation results fit (see the report).
 
-All values in SI units: kg·m², N·m, rad. Design, FMUs and co-simulation all read them from here
-(the FMU builder copies them into each FMU's resources, so the FMU runtime needs no import of this
-package).
+All values in SI units: kg·m², N·m, rad. The defaults are the [plant] of the shipped
+designs/paper.toml (design.designfile); design, FMUs and co-simulation read them from here (the
+FMU builder copies a design's plant into each FMU's resources, so the FMU runtime needs no import
+of this package).
 """
 
 from __future__ import annotations
@@ -19,8 +20,11 @@ import numpy as np
 
 from maglev_lpv.errors import ParameterError
 
-THRUST_PAIR_N = 30e-6  # thrust of one electrospray thruster pair [N]
-LEVER_ARM_M = 0.21  # lever arm of a thruster pair [m]
+from .designfile import paper_file
+
+_PAPER = paper_file()
+THRUST_PAIR_N: float = _PAPER.values["plant"]["thrust_N"]  # one thruster pair [N]
+LEVER_ARM_M: float = _PAPER.values["plant"]["lever_arm_m"]  # lever arm of a pair [m]
 
 
 def require(condition: bool, field: str, value: object, allowed: str) -> None:
@@ -51,12 +55,12 @@ class MagLevPlant:
     disturbance_sign: σ = +1 (as printed in the paper) or −1 (opposing a 0 → 180° slew).
     """
 
-    J: float = 0.006
-    tau_max: float = THRUST_PAIR_N * LEVER_ARM_M  # one pair per direction: 6.3e-6 N·m
-    tau_d0: float = 2.5e-6
-    tau_d1: float = 1.6e-6
+    J: float = _PAPER.plant["J"]
+    tau_max: float = _PAPER.plant["tau_max"]  # one pair per direction: 6.3e-6 N·m
+    tau_d0: float = _PAPER.plant["tau_d0"]
+    tau_d1: float = _PAPER.plant["tau_d1"]
     disturbance_scale: float = 1.0
-    disturbance_sign: float = 1.0
+    disturbance_sign: float = _PAPER.plant["disturbance_sign"]
 
     def __post_init__(self) -> None:
         require_positive("J", self.J)
@@ -91,3 +95,4 @@ class MagLevPlant:
 
 
 NOMINAL_PLANT = MagLevPlant()
+"""The paper's plant (designs/paper.toml)."""

@@ -1,5 +1,6 @@
-"""The paper's design settings in one place: the API, the command line, the paper job, the
-benchmarks and the tests take their defaults from PAPER_DESIGN."""
+"""The design settings: the API, the command line, the paper job, the benchmarks and the tests
+take their defaults from PAPER_DESIGN, the [synthesis] of the shipped designs/paper.toml (read on
+first use: design.designfile checks its names against BASES, STRUCTURES and REPRESENTATIONS)."""
 
 from __future__ import annotations
 
@@ -35,16 +36,17 @@ class DesignSettings:
     check_tolerance·γ.
     """
 
-    nu: float = math.radians(0.1)
-    grid_points: int = 20
-    structure: Structure = "both"
-    basis: BasisName = "paper"
-    backoff: float = 1.05
-    lti_backoff: float = 1.02
-    # "grid": measured better in the time domain in both disturbance directions (τ_d opposing,
-    # 1.6×: overshoot 12.1 % and inside 1° at 510 s, where the 361-entry formula table never
-    # reaches 180°) and on its frozen checks (max frozen norm 1.46 vs 1.59, min PM 36.4° vs 35.2°)
-    representation: Representation = "grid"
+    nu: float
+    grid_points: int
+    structure: Structure
+    basis: BasisName
+    backoff: float
+    lti_backoff: float
+    # "grid" (the paper's): measured better in the time domain in both disturbance directions
+    # (τ_d opposing, 1.6×: overshoot 12.1 % and inside 1° at 510 s, where the 361-entry formula
+    # table never reaches 180°) and on its frozen checks (max frozen norm 1.46 vs 1.59, min PM
+    # 36.4° vs 35.2°)
+    representation: Representation
     table_points: int = 361
     check_points: int = 400
     check_tolerance: float = 1.05
@@ -55,5 +57,16 @@ class DesignSettings:
         return math.degrees(self.nu)
 
 
-PAPER_DESIGN = DesignSettings()
-"""The paper's design: ν = 0.1 °/s, 20 grid points, both storage functions varying."""
+PAPER_DESIGN: DesignSettings  # provided by __getattr__
+
+
+def __getattr__(name: str) -> object:
+    """PAPER_DESIGN: the paper's design, ν = 0.1 °/s, 20 grid points, both storage functions
+    varying (the [synthesis] of designs/paper.toml; read when first asked for, since the file's
+    checks need this module's names)."""
+    if name == "PAPER_DESIGN":
+        from .designfile import paper_file
+
+        globals()[name] = value = DesignSettings(**paper_file().synthesis)
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

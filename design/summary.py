@@ -13,6 +13,7 @@ import numpy as np
 
 from maglev_lpv.metadata import environment
 
+from .designfile import compare_with_paper, paper_file
 from .weights import ScheduledWeights
 
 if TYPE_CHECKING:
@@ -153,6 +154,47 @@ def lpv_entry(c: CertifiedLpv) -> dict:
     }
 
 
+def margin_checks(design: Design, requirements: dict[str, float]) -> list[dict]:
+    """Per controller: its smallest phase margin [deg] and |gain margin| [dB] (the LPV one's
+    over the dense ρ grid) against the requirements (min_pm_deg, min_gm_db), pass or fail."""
+    found = {name: (r.margins["pm_deg"], r.margins["gm_db"]) for name, r in design.lti.items()}
+    if design.lpv is not None:
+        found["lpv"] = (design.lpv.dense.min_pm_deg, design.lpv.dense.min_gm_db)
+    rows = []
+    for name, (pm, gm) in found.items():
+        pm_ok = bool(pm >= requirements["min_pm_deg"])
+        gm_ok = bool(gm >= requirements["min_gm_db"])
+        rows.append(
+            {
+                "controller": name,
+                "pm_deg": pm,
+                "min_pm_deg": requirements["min_pm_deg"],
+                "pm_pass": pm_ok,
+                "gm_db": gm,
+                "min_gm_db": requirements["min_gm_db"],
+                "gm_pass": gm_ok,
+                "pass": pm_ok and gm_ok,
+            }
+        )
+    return rows
+
+
+def design_file_entry(design: Design) -> dict | None:
+    """The design file (name, SHA-256, text), the settings given instead of its own, its values
+    beside the paper's (file units) and the margin requirements as pass/fail; None if the
+    design was given as Python objects."""
+    f = design.design_file
+    if f is None:
+        return None
+    return {
+        **f.record(),
+        "description": f.description,
+        "overrides": design.overrides,
+        "against_paper": compare_with_paper(f),
+        "paper_sha256": paper_file().sha256,
+    }
+
+
 def design_summary(design: Design) -> dict:
     """The whole summary of a design (JSON-safe)."""
     rho = design.weights.grid(design.settings.grid_points)
@@ -174,6 +216,8 @@ def design_summary(design: Design) -> dict:
         },
         "times_s": design.times,
         "environment": environment(),
+        "design_file": design_file_entry(design),
+        "margin_requirements": margin_checks(design, (design.design_file or paper_file()).checks),
     }
     if design.lpv is not None:
         summary["lpv"] = lpv_entry(design.lpv)

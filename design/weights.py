@@ -8,17 +8,19 @@ Scheduling over ρ ∈ [ρ_p, ρ_a] [rad] by the paper's tanh interpolation (eq.
   p(ρ) = p_p + (p_a − p_p)/2 · (1 + tanh(k (ρ − β))),  β = (ρ_a − ρ_p)/2 + ρ_p
 Taken literally (k = 1/rad) the end points miss the design points (R_eu(ρ_p) ≈ 1.37 R_eu,p).
 The default "normalized" variant rescales the tanh so that p(ρ_p) = p_p and p(ρ_a) = p_a exactly.
+The paper's values are the [pointing], [slewing] and [schedule] of designs/paper.toml.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 from typing import Literal
 
 import numpy as np
 
-from .plant import NOMINAL_PLANT, require, require_positive
+from .designfile import INTERPOLATIONS, paper_file
+from .plant import require, require_positive
 
 DEG = math.pi / 180.0
 
@@ -29,7 +31,7 @@ Interpolation = Literal["normalized", "literal"]
 # the Nyquist frequency of any communication step the FMUs run at (314 rad/s at 10 ms), so it
 # shapes nothing a sampled controller can do; γ changes by < 0.01 % (slycot: 0.95860 vs 0.95867
 # pointing, 1.08935 vs 1.08946 slewing), while the SDP's dynamic range shrinks tenfold.
-DEFAULT_H = 100.0
+DEFAULT_H: float = paper_file().values["pointing"]["h"]
 
 
 @dataclass(frozen=True)
@@ -85,15 +87,15 @@ class DesignPoint:
         return {f.name: getattr(self, f.name) for f in fields(self)}  # asdict: 5× slower
 
 
-def pointing_point(h: float = DEFAULT_H, tau_max: float = NOMINAL_PLANT.tau_max) -> DesignPoint:
-    """The paper's pointing weights: 1° error at 75 % of τ_max, ε_p = 1e-3, ω_B = 0.05 rad/s."""
-    return DesignPoint(M=2.0, wB=0.05, A=1e-3, wu=10.0, h=h, Reu=DEG / (0.75 * tau_max), Rdu=0.05)
+def pointing_point(h: float | None = None, tau_max: float | None = None) -> DesignPoint:
+    """The paper's pointing weights (1° error at 75 % of τ_max, ε_p = 1e-3, ω_B = 0.05 rad/s),
+    with R_eu for `tau_max` [N·m] and roll-off `h` if given (default the paper's)."""
+    return DesignPoint(**paper_file().point("pointing", tau_max, h))
 
 
-def slewing_point(h: float = DEFAULT_H, tau_max: float = NOMINAL_PLANT.tau_max) -> DesignPoint:
+def slewing_point(h: float | None = None, tau_max: float | None = None) -> DesignPoint:
     """The paper's slewing (acquisition) weights: ε_a = 0.1, ω_B = 0.025 rad/s, R_eu ×10."""
-    p = pointing_point(h, tau_max)
-    return replace(p, wB=0.025, A=0.1, Reu=10.0 * p.Reu)
+    return DesignPoint(**paper_file().point("slewing", tau_max, h))
 
 
 @dataclass(frozen=True)
@@ -106,10 +108,10 @@ class ScheduledWeights:
 
     pointing: DesignPoint
     slewing: DesignPoint
-    rho_p: float = 0.01 * DEG
-    rho_a: float = 180.0 * DEG
-    steepness: float = 1.0
-    interpolation: Interpolation = "normalized"
+    rho_p: float = paper_file().schedule["rho_p"]
+    rho_a: float = paper_file().schedule["rho_a"]
+    steepness: float = paper_file().schedule["steepness"]
+    interpolation: Interpolation = paper_file().schedule["interpolation"]
 
     def __post_init__(self) -> None:
         require(
@@ -124,10 +126,10 @@ class ScheduledWeights:
         require(self.rho_a <= math.pi, "rho_a", self.rho_a, "<= pi rad (ρ is wrapped to [0, π])")
         require_positive("steepness", self.steepness)
         require(
-            self.interpolation in ("normalized", "literal"),
+            self.interpolation in INTERPOLATIONS,
             "interpolation",
             self.interpolation,
-            "'normalized' or 'literal'",
+            " or ".join(repr(i) for i in INTERPOLATIONS),
         )
 
     def blend(self, rho: float) -> float:
@@ -155,15 +157,19 @@ class ScheduledWeights:
 
 
 def paper_weights(
-    h: float = DEFAULT_H,
-    interpolation: Interpolation = "normalized",
-    steepness: float = 1.0,
-    tau_max: float = NOMINAL_PLANT.tau_max,
+    h: float | None = None,
+    interpolation: Interpolation | None = None,
+    steepness: float | None = None,
+    tau_max: float | None = None,
 ) -> ScheduledWeights:
-    """The paper's parameter-varying weights over ρ ∈ [0.01°, 180°]."""
+    """The paper's parameter-varying weights over ρ ∈ [0.01°, 180°] (designs/paper.toml), with
+    h, interpolation, steepness [1/rad] and the R_eu's τ_max [N·m] replaced where given."""
+    schedule = paper_file().schedule
     return ScheduledWeights(
         pointing_point(h, tau_max),
         slewing_point(h, tau_max),
-        steepness=steepness,
-        interpolation=interpolation,
+        rho_p=schedule["rho_p"],
+        rho_a=schedule["rho_a"],
+        steepness=schedule["steepness"] if steepness is None else steepness,
+        interpolation=schedule["interpolation"] if interpolation is None else interpolation,
     )

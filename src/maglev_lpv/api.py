@@ -5,6 +5,7 @@ The heavy modules (cvxpy, control, fmpy, pythonfmu) are imported when a function
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import tempfile
@@ -12,7 +13,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from maglev_lpv.design.settings import PAPER_DESIGN, BasisName, DesignSettings, Structure
+from maglev_lpv.design.settings import BasisName, Structure
 
 from .errors import FmuError, ParameterError, ScenarioError
 from .extras import require
@@ -24,6 +25,7 @@ if TYPE_CHECKING:
     from maglev_lpv.cosim.scenario import Scenario
     from maglev_lpv.design.pipeline import Design
     from maglev_lpv.design.plant import MagLevPlant
+    from maglev_lpv.design.spec import DesignSpec
     from maglev_lpv.design.weights import ScheduledWeights
 
     from .campaign.job import CampaignResult
@@ -34,37 +36,45 @@ log = logging.getLogger(__name__)
 def design_controllers(
     plant: MagLevPlant | None = None,
     weights: ScheduledWeights | None = None,
-    nu: float = PAPER_DESIGN.nu,
-    grid: int = PAPER_DESIGN.grid_points,
-    structure: Structure = PAPER_DESIGN.structure,
-    backoff: float = PAPER_DESIGN.backoff,
+    nu: float | None = None,
+    grid: int | None = None,
+    structure: Structure | None = None,
+    backoff: float | None = None,
     lpv: bool = True,
-    basis: BasisName = PAPER_DESIGN.basis,
+    basis: BasisName | None = None,
+    design: str | Path | DesignSpec | None = None,
 ) -> Design:
     """Design the pointing and slewing H∞ controllers and the certified LPV controller.
 
     No file is written; ``Design.write(out)`` writes the artifacts that ``maglev-lpv design``
-    writes.
+    writes. Every default is the design file's (``design``; the paper's by default).
 
     Parameters
     ----------
     plant : MagLevPlant, optional
-        The plant constants (SI); default the nominal MagLev testbed.
+        The plant constants (SI) instead of the design file's.
     weights : ScheduledWeights, optional
-        The parameter-varying weights; default the paper's, for the plant's τ_max.
-    nu : float
+        The parameter-varying weights instead of the design file's (those for ``plant``'s
+        τ_max if a plant is given).
+    nu : float, optional
         Rate bound |ρ̇| ≤ ν of the LPV synthesis and certificate [rad/s]; the paper's 0.1 °/s.
-    grid : int
+    grid : int, optional
         LPV synthesis grid points over [ρ_p, ρ_a] (the paper: 20).
-    structure : {"both", "X_const", "Y_const"}
+    structure : {"both", "X_const", "Y_const"}, optional
         Which storage functions vary with ρ (see ``maglev_lpv.design.lmi``).
-    backoff : float
+    backoff : float, optional
         The LPV controller is built at γ = backoff·γ_opt.
     lpv : bool
         False skips the LPV synthesis (LTI controllers only).
-    basis : {"paper", "quartic"}
+    basis : {"paper", "quartic"}, optional
         The LPV storage functions' basis in r = ρ/ρ_a: the paper's {1, r², r⁴} or the full
         quartic {1, r, r², r³, r⁴} (``maglev_lpv.design.settings.BASES``).
+    design : path, str or DesignSpec, optional
+        A design file (docs/design-file.md), the name of a shipped one ("paper",
+        "6u_example") or a ``DesignSpec`` (``maglev_lpv.design.spec.load_design``); default the
+        shipped paper.toml. It is checked completely before anything is solved, and it travels
+        with the design (summary.json, controllers/design.toml, the FMUs, every run's
+        provenance) unless ``plant`` or ``weights`` replace its own.
 
     Returns
     -------
@@ -76,10 +86,12 @@ def design_controllers(
     Raises
     ------
     ParameterError
-        A setting is out of range (the message names it and the allowed range).
+        A setting or a design file's key is out of range (the message names the file, the key
+        and the allowed range).
     SynthesisError
-        An SDP failed (solver status), a solution did not verify, or the LPV controller failed
-        its certificate or dense checks (then no LPV controller is returned at all).
+        An SDP failed (the design point and the solver status), a solution did not verify, or
+        the LPV controller failed its certificate or dense checks (then no LPV controller is
+        returned at all).
 
     Examples
     --------
@@ -101,17 +113,37 @@ def design_controllers(
     maglev_lpv.errors.ParameterError: grid = 1 is invalid: allowed an integer >= 2
     """
     from maglev_lpv.design.pipeline import run_design
+    from maglev_lpv.design.spec import load_design
 
+    spec = load_design(design)
     for name, value in (("nu", nu), ("backoff", backoff)):
-        ok = isinstance(value, int | float) and math.isfinite(value)
+        ok = value is None or (isinstance(value, int | float) and math.isfinite(value))
         if not ok:
             raise ParameterError(f"{name} = {value!r} is invalid: allowed a finite number")
-    if not (isinstance(grid, int) and grid >= 2):
+    if not (grid is None or (isinstance(grid, int) and grid >= 2)):
         raise ParameterError(f"grid = {grid!r} is invalid: allowed an integer >= 2")
-    settings = DesignSettings(
-        nu=float(nu), grid_points=grid, structure=structure, backoff=float(backoff), basis=basis
+    given = {
+        "nu": None if nu is None else float(nu),
+        "grid_points": grid,
+        "structure": structure,
+        "backoff": None if backoff is None else float(backoff),
+        "basis": basis,
+    }
+    changed = {k: v for k, v in given.items() if v is not None and v != getattr(spec.settings, k)}
+    settings = dataclasses.replace(spec.settings, **changed)
+    own = (plant is None or plant == spec.plant) and (weights is None or weights == spec.weights)
+    if "nu" in changed:  # recorded in the file's unit
+        changed["nu_deg_s"] = math.degrees(changed.pop("nu"))
+    if weights is None:
+        weights = spec.weights if plant is None else spec.weights_for(plant.tau_max)
+    return run_design(
+        spec.plant if plant is None else plant,
+        weights,
+        settings,
+        lpv=lpv,
+        design_file=spec.file if own else None,
+        overrides=changed,
     )
-    return run_design(plant, weights, settings, lpv=lpv)
 
 
 def build_fmus(

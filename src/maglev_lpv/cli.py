@@ -15,6 +15,7 @@ import sys
 import threading
 from pathlib import Path
 
+from maglev_lpv.design.designfile import design_names
 from maglev_lpv.design.settings import BASES, PAPER_DESIGN, STRUCTURES
 from maglev_lpv.fmu_src.native.compiler import PLATFORMS
 
@@ -26,13 +27,17 @@ log = logging.getLogger("maglev_lpv")
 
 
 def _design(args: argparse.Namespace) -> int:
+    from maglev_lpv.design.spec import load_design
+
     from .api import design_controllers
 
+    spec = load_design(args.design)  # the whole file checked before any output or solve
     with output_folder(Path(args.out), keep=True) as tmp:
         for own in ("controllers", "design"):  # this command's outputs: none of them kept
             shutil.rmtree(tmp / own, ignore_errors=True)
+        nu = None if args.nu is None else math.radians(args.nu)
         d = design_controllers(
-            nu=math.radians(args.nu), grid=args.grid, structure=args.structure, basis=args.basis
+            nu=nu, grid=args.grid, structure=args.structure, basis=args.basis, design=spec
         )
         d.write(tmp)
     return 0
@@ -65,7 +70,7 @@ def _paper(args: argparse.Namespace) -> int:
     from .paper.job import run_paper
 
     with output_folder(Path(args.out)) as tmp:
-        run_paper(tmp, label=str(args.out), kind=args.kind)
+        run_paper(tmp, label=str(args.out), kind=args.kind, design=args.design)
     return 0
 
 
@@ -104,6 +109,13 @@ def _export_crosscheck(args: argparse.Namespace) -> int:
     return 0
 
 
+DESIGN_HELP = (
+    "design file (TOML: plant, design points, schedule, synthesis, margin requirements; "
+    f"docs/design-file.md) or the name of a shipped one ({', '.join(design_names())}); "
+    "default: paper"
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Argument parser with every sub-command (defaults from design.settings.PAPER_DESIGN)."""
     p = argparse.ArgumentParser(prog="maglev-lpv", description=__doc__.splitlines()[0])
@@ -118,32 +130,37 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     d = sub.add_parser("design", help="synthesize the H∞ and LPV controllers, write artifacts")
+    d.add_argument("design", nargs="?", default=None, help=DESIGN_HELP)
     d.add_argument("--out", required=True, help="output folder (controllers/, design/)")
     d.add_argument(
         "--nu",
         type=float,
-        default=PAPER_DESIGN.nu_deg_s,
-        help="LPV rate bound |ρ̇| ≤ ν [deg/s] (default %(default)g, the paper's)",
+        default=None,
+        help=f"LPV rate bound |ρ̇| ≤ ν [deg/s] instead of the design file's (the paper's: "
+        f"{PAPER_DESIGN.nu_deg_s:g})",
     )
     d.add_argument(
         "--grid",
         type=int,
-        default=PAPER_DESIGN.grid_points,
-        help="LPV synthesis grid points over ρ (default %(default)s)",
+        default=None,
+        help=f"LPV synthesis grid points over ρ instead of the design file's (the paper's: "
+        f"{PAPER_DESIGN.grid_points})",
     )
     d.add_argument(
         "--structure",
         choices=STRUCTURES,
-        default=PAPER_DESIGN.structure,
-        help="LPV storage functions: 'both' vary (controller built at ρ̇ = 0, proven by the "
-        "closed-loop certificate) or X or Y constant (ρ̇-free within the synthesis LMIs)",
+        default=None,
+        help="LPV storage functions instead of the design file's: 'both' vary (controller "
+        "built at ρ̇ = 0, proven by the closed-loop certificate) or X or Y constant (ρ̇-free "
+        f"within the synthesis LMIs); the paper's: {PAPER_DESIGN.structure}",
     )
     d.add_argument(
         "--basis",
         choices=tuple(BASES),
-        default=PAPER_DESIGN.basis,
-        help="LPV storage functions' basis in r = ρ/ρ_a: 'paper' {1, r², r⁴} (default) or "
-        "'quartic' {1, r, r², r³, r⁴}",
+        default=None,
+        help="LPV storage functions' basis in r = ρ/ρ_a instead of the design file's: "
+        f"'paper' {{1, r², r⁴}} (the paper's: {PAPER_DESIGN.basis}) or 'quartic' "
+        "{1, r, r², r³, r⁴}",
     )
     d.set_defaults(func=_design)
 
@@ -222,6 +239,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--kind", choices=FMU_KINDS, default="pythonfmu", help="the FMUs to build and run"
     )
+    r.add_argument("--design", default=None, help=DESIGN_HELP)
     r.set_defaults(func=_paper)
     return p
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import time
 from collections.abc import Callable, Iterator
@@ -13,7 +14,7 @@ from typing import Any
 from maglev_lpv.cosim.master import CoSimulation
 from maglev_lpv.cosim.run import Run, run_scenario, write_runs
 from maglev_lpv.cosim.scenario import load_scenario, shipped_scenarios
-from maglev_lpv.design.settings import PAPER_DESIGN
+from maglev_lpv.design.spec import load_design
 
 from ..api import build_fmus, design_controllers
 from .figures import SIGNALS, anti_windup_figure, fig6
@@ -51,21 +52,27 @@ def stage(key: str, title: str, times: dict[str, float]) -> Iterator[None]:
 
 def run_paper(
     out: Path,
-    make_design: Callable[[], Any] = design_controllers,
+    make_design: Callable[[], Any] | None = None,
     label: str | None = None,
     kind: str = "pythonfmu",
+    design: str | Path | None = None,
 ) -> Path:
     """The paper job: the paper's design, FMUs, every shipped scenario, figures, report.md.
 
     make_design: returns the design (an object with write(out) and summary(), by default
     maglev_lpv.design_controllers() with the paper's settings); label: the output folder as the
     report names it (default `out`; the command line writes into a temporary folder that becomes
-    --out); kind: the FMUs to build and run (interface.FMU_KINDS), named in the report.
+    --out); kind: the FMUs to build and run (interface.FMU_KINDS), named in the report; design:
+    the design file to design and evaluate (default the shipped paper.toml), checked before
+    anything runs, named in the report.
     """
     out = Path(out)
+    spec = load_design(design)
+    if make_design is None:
+        make_design = functools.partial(design_controllers, design=spec)
     out.mkdir(parents=True, exist_ok=True)
     stages: dict[str, float] = {}
-    s = PAPER_DESIGN
+    s = spec.settings
     with stage("design", f"design (ν = {s.nu_deg_s:g} deg/s, {s.grid_points} grid points)", stages):
         d = make_design()
         d.write(out)

@@ -109,6 +109,53 @@ def _design_section(summary: dict) -> list[str]:
     ]
 
 
+def _design_file_section(summary: dict) -> list[str]:
+    """The design file (name, SHA-256), its values beside the paper's and the margin
+    requirements, pass or fail (design.summary's design_file and margin_requirements)."""
+    f = summary.get("design_file")
+    lines = ["## The design file", ""]
+    if not f:
+        lines += ["The design was given as Python objects, not as a design file.", ""]
+    else:
+        changed = [r for r in f["against_paper"] if not r["same"]]
+        lines += [
+            f"`{f['file']}` (SHA-256 `{f['sha256'][:16]}…`; a copy in "
+            "`controllers/design.toml` and in every FMU's `resources/`): "
+            f"{f['description'] or 'no description'}. "
+            + (
+                f"{len(changed)} of {len(f['against_paper'])} values differ from the paper's:"
+                if changed
+                else "Every value is the paper's."
+            ),
+            "",
+        ]
+        if changed:
+            rows = [
+                [f"[{r['table']}] {r['key']}", f"{r['paper']}", f"{r['value']}"] for r in changed
+            ]
+            lines += [*markdown_table(["key", "paper", "this design"], rows), ""]
+        if f.get("overrides"):
+            given = ", ".join(f"{k} = {v}" for k, v in f["overrides"].items())
+            lines += [f"Given instead of the file's: {given}.", ""]
+    rows = [
+        [
+            r["controller"],
+            f"{r['pm_deg']:.1f}° (≥ {r['min_pm_deg']:g}°: {'pass' if r['pm_pass'] else 'FAIL'})",
+            f"{r['gm_db']:.1f} dB (≥ {r['min_gm_db']:g} dB: {'pass' if r['gm_pass'] else 'FAIL'})",
+        ]
+        for r in summary.get("margin_requirements", [])
+    ]
+    if rows:
+        lines += [
+            "Margin requirements of the design file (reported, not enforced; the LPV "
+            "controller's smallest margins over the dense ρ grid):",
+            "",
+            *markdown_table(["controller", "phase margin", "|gain margin|"], rows),
+            "",
+        ]
+    return lines
+
+
 def _direction_section(runs: dict[tuple[str, str], Run]) -> list[str]:
     rows = direction_rows(runs)
     table = []
@@ -321,6 +368,9 @@ def write_report(
     when = f"{datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC"
     kind = fmu_kind(runs.values())
     option = "" if kind == "pythonfmu" else f" --kind {kind}"
+    design_file = summary.get("design_file") or {}
+    if design_file.get("name") not in (None, "paper"):
+        option += f" --design {design_file['file']}"
     lines = [
         "# The paper's controller evaluation, reproduced",
         "",
@@ -337,6 +387,7 @@ def write_report(
         f"`cosim/{SCENARIO_DIR.name}/`.",
         "",
         *_design_section(summary),
+        *_design_file_section(summary),
         *_direction_section(runs),
         *_paper_section(runs),
         *_findings_section(runs, summary, step_scenario, suffix),
