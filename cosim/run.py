@@ -14,6 +14,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from maglev_lpv.design.designfile import DESIGN_FILE_NAME
 from maglev_lpv.errors import FmuError, ParameterError
 from maglev_lpv.interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
 from maglev_lpv.metadata import environment, package_version
@@ -74,12 +75,21 @@ def file_sha256(path: Path) -> str:
     return _sha256(Path(path).resolve(), st.st_size, st.st_mtime_ns)
 
 
+def design_resource(sim: CoSimulation) -> Path | None:
+    """The design file the plant FMU carries (resources/design.toml), None if it has none."""
+    path = Path(sim.slave(PLANT_FMU).unzipped) / "resources" / DESIGN_FILE_NAME
+    return path if path.is_file() else None
+
+
 def provenance(scenario: Scenario, sim: CoSimulation, controller: str) -> dict:
-    """SHA-256 of the scenario and of each FMU of the loop, the FMUs' kind, the package
-    version, the UTC time and the environment (numeric stack, BLAS, CPU, Python)."""
+    """SHA-256 of the scenario, of the design file the FMUs carry and of each FMU of the loop,
+    the FMUs' kind, the package version, the UTC time and the environment (numeric stack,
+    BLAS, CPU, Python)."""
     models = (REFERENCE_FMU, CONTROLLER_FMUS[controller], PLANT_FMU)
+    design = design_resource(sim)
     return {
         "scenario_sha256": scenario.fingerprint,
+        "design_sha256": None if design is None else file_sha256(design),
         "fmu_kind": sim.kind(controller),
         "fmu_sha256": {m: file_sha256(sim.fmus / f"{m}.fmu") for m in models},
         "maglev_lpv": package_version(),
@@ -104,7 +114,10 @@ def summary_line(metrics: dict[str, float | None]) -> str:
 
 
 def run_one(scenario: Scenario, sim: CoSimulation, controller: str) -> Run:
-    """Run `controller` in `scenario` through the FMUs of `sim` and compute its metrics."""
+    """Run `controller` in `scenario` through the FMUs of `sim` and compute its metrics; the
+    plant constants the scenario does not set are those the plant FMU was built with (the
+    design's)."""
+    scenario = scenario.on_plant(sim.slave(PLANT_FMU).resource_json("parameters.json") or {})
     start = time.perf_counter()
     traj = sim.run(scenario, controller)
     seconds = time.perf_counter() - start

@@ -182,6 +182,12 @@ class Scenario:
         """Disturbance direction σ: +1 as printed in the paper, −1 opposing the slew."""
         return self.plant_model().disturbance_sign
 
+    def on_plant(self, constants: dict[str, float]) -> Scenario:
+        """A copy whose plant constants not given in the scenario are `constants` (e.g. those
+        of the designed plant an FMU set carries) instead of design.plant's defaults."""
+        base = {k: float(v) for k, v in constants.items() if k in PLANT_CONSTANTS}
+        return dataclasses.replace(self, plant={**base, **self.plant})
+
     def plant_parameters(self) -> dict[str, float]:
         """All MagLevPlant.fmu parameters for this scenario [SI]."""
         return {**self.plant_model().to_dict(), "theta0": self.theta0, "omega0": self.omega0}

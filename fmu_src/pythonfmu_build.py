@@ -3,8 +3,8 @@
 Each FMU bundles the runtime package fmu_src/runtime under a package name unique to the FMU (a
 hash of model name, runtime code and resources) plus a generated slave script `<Model>_<hash>.py`,
 so that all the FMUs can share one Python interpreter. Resources of every FMU: parameters.json
-(parameter defaults; for the plant from design.plant.MagLevPlant), the controller JSON files it
-uses and requirements.txt (numpy). The slave classes carry the package version. The native
+(parameter defaults; for the plant the design's MagLevPlant), the controller JSON files it uses,
+the design file (design.toml, if the controllers folder has one) and requirements.txt (numpy). The slave classes carry the package version. The native
 builder describes its FMUs with the same slave's modelDescription (model_description).
 """
 
@@ -68,7 +68,10 @@ def stage_fmu(spec: FmuSpec, controllers_dir: Path, stage: Path) -> Staged:
     resources = {
         "parameters.json": json.dumps(spec.parameters, indent=1).encode(),
         "requirements.txt": REQUIREMENTS.encode(),
-        **{f: (Path(controllers_dir) / f).read_bytes() for f in spec.controller_files},
+        **{
+            f: (Path(controllers_dir) / f).read_bytes()
+            for f in (*spec.controller_files, *spec.resource_files)
+        },
     }
     runtime = {p.name: p.read_bytes() for p in sorted(RUNTIME_DIR.glob("*.py"))}
     digest = hashlib.sha256(spec.name.encode())

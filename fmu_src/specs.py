@@ -1,8 +1,14 @@
 """What the FMUs are, for both builders (pythonfmu_build, native): one FmuSpec per FMU (model
-name, runtime slave class, resources) and the strict check of the controller files they carry."""
+name, runtime slave class, resources) and the strict check of the controller files they carry.
+
+The plant FMU's parameters (J, tau_max, the disturbance) and the controllers' tau_max are the
+design's: those of the design file next to the controller files (design.toml, written by
+`maglev-lpv design`), checked like any design file, or the paper's (design.plant.NOMINAL_PLANT)
+if there is none. Every FMU carries that design.toml in its resources/."""
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass, field
@@ -12,6 +18,7 @@ import numpy as np
 
 from maglev_lpv.design.analysis import feedback_poles
 from maglev_lpv.design.artifacts import ControllerTable, read_controller
+from maglev_lpv.design.designfile import DESIGN_FILE_NAME, design_text
 from maglev_lpv.design.plant import NOMINAL_PLANT, MagLevPlant
 from maglev_lpv.errors import ParameterError
 from maglev_lpv.interface import (
@@ -41,6 +48,7 @@ class FmuSpec:
     description: str
     controller_files: tuple[str, ...] = ()
     parameters: dict[str, float | bool] = field(default_factory=dict)
+    resource_files: tuple[str, ...] = ()  # other files of the controllers folder it carries
 
 
 def check_controller(path: Path, plant: MagLevPlant = NOMINAL_PLANT) -> ControllerTable:
@@ -63,13 +71,24 @@ def check_controller(path: Path, plant: MagLevPlant = NOMINAL_PLANT) -> Controll
     return table
 
 
+def design_plant(controllers_dir: Path) -> tuple[MagLevPlant, tuple[str, ...]]:
+    """(the plant of the design file in `controllers_dir`, (its name,)), or (the paper's plant,
+    ()) if the folder has none; ParameterError if the file is not a valid design file."""
+    path = Path(controllers_dir) / DESIGN_FILE_NAME
+    if not path.is_file():
+        return NOMINAL_PLANT, ()
+    return MagLevPlant(**design_text(path.read_text(), str(path)).plant), (DESIGN_FILE_NAME,)
+
+
 def fmu_specs(controllers_dir: Path) -> list[FmuSpec]:
     """The FMUs to build from `controllers_dir`; LpvController only if lpv.json exists.
 
-    The controllers' tau_max (the anti-windup's limit) starts at the plant's thruster limit.
+    The plant's parameters are the design's (design_plant); the controllers' tau_max (the
+    anti-windup's limit) starts at its thruster limit.
     """
     controllers_dir = Path(controllers_dir)
-    limit = {"tau_max": NOMINAL_PLANT.tau_max}
+    plant, extra = design_plant(controllers_dir)
+    limit = {"tau_max": plant.tau_max}
     missing = [f for f in (POINTING_FILE, SLEWING_FILE) if not (controllers_dir / f).is_file()]
     if missing:
         raise ParameterError(
@@ -81,7 +100,7 @@ def fmu_specs(controllers_dir: Path) -> list[FmuSpec]:
             PLANT_FMU,
             "plant.PlantSlave",
             "MagLev CubeSat testbed plant: J*theta'' = sat(tau_cmd) + tau_d(theta)",
-            parameters=NOMINAL_PLANT.to_dict(),
+            parameters=plant.to_dict(),
         ),
         FmuSpec(
             CONTROLLER_FMUS["hinf_pointing"],
@@ -111,6 +130,7 @@ def fmu_specs(controllers_dir: Path) -> list[FmuSpec]:
             parameters=dict(PAPER_RAMP),
         ),
     ]
+    specs = [dataclasses.replace(spec, resource_files=extra) for spec in specs]
     if (controllers_dir / LPV_FILE).is_file():
         specs.insert(
             1,
@@ -121,6 +141,7 @@ def fmu_specs(controllers_dir: Path) -> list[FmuSpec]:
                 "exact ZOH per communication step",
                 data_files("lpv"),
                 limit,
+                extra,
             ),
         )
     return specs
@@ -131,8 +152,9 @@ def checked_specs(controllers_dir: Path) -> list[FmuSpec]:
     builder writes anything; LpvController skipped with a message if lpv.json is missing."""
     controllers_dir = Path(controllers_dir)
     specs = fmu_specs(controllers_dir)
+    plant, _ = design_plant(controllers_dir)
     for name in sorted({f for s in specs for f in s.controller_files}):
-        check_controller(controllers_dir / name)
+        check_controller(controllers_dir / name, plant)
     if all(s.name != CONTROLLER_FMUS["lpv"] for s in specs):
         log.warning(
             "skipping %s: %s not found in %s (run the LPV synthesis first)",

@@ -56,7 +56,7 @@ def build_native_fmu(
         resources = root / "resources"
         resources.mkdir()
         (resources / "parameters.json").write_text(json.dumps(spec.parameters, indent=1))
-        for name in spec.controller_files:
+        for name in (*spec.controller_files, *spec.resource_files):
             shutil.copyfile(Path(controllers_dir) / name, resources / name)
         files = list(generate.source_files(spec))
         for tool in tools:
