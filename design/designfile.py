@@ -130,7 +130,12 @@ def _unit_hint(key: str, allowed: dict) -> str:
 def _table(f: Fields, name: str, d: dict) -> dict[str, object]:
     """The checked values of table [name] (file units)."""
     spec = TABLES[name]
-    table = f.table(name, d.get(name), "a table (every design file has it)")
+    if name not in d:
+        raise ParameterError(
+            f"{f.source}: table [{name}] is missing: allowed a table with the keys "
+            f"{', '.join(spec)} (every table of a design file is required)"
+        )
+    table = f.table(f"[{name}]", d[name], f"a table with the keys {', '.join(spec)}")
     for key in table:
         if key not in spec:
             raise ParameterError(
@@ -246,8 +251,8 @@ def parse_design(d: dict, source: str, text: str = "") -> DesignFile:
     f = Fields(source, ParameterError)
     for key in d:
         if key not in TOP_KEYS:
-            hint = "a table" if isinstance(d[key], dict) else "a key"
-            raise ParameterError(f"{source}: unknown {hint} {key!r}: allowed {', '.join(TOP_KEYS)}")
+            what = "table" if isinstance(d[key], dict) else "key"
+            raise ParameterError(f"{source}: unknown {what} {key!r}: allowed {', '.join(TOP_KEYS)}")
     description = d.get("description", "")
     if not isinstance(description, str):
         f.fail("description", description, "a string")

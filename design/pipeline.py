@@ -23,6 +23,7 @@ from pathlib import Path
 
 import control as ct
 import numpy as np
+from slycot.exceptions import SlycotError
 
 from maglev_lpv.errors import SynthesisError
 
@@ -208,7 +209,11 @@ def lpv_figure_jobs(
 def _timed_slycot(plant: MagLevPlant, point: DesignPoint) -> tuple[float, SS, float]:
     """(γ, K, wall time [s]) of the slycot reference."""
     t0 = time.perf_counter()
-    gamma, K = slycot_hinfsyn(plant, point)
+    try:
+        gamma, K = slycot_hinfsyn(plant, point)
+    except SlycotError as e:  # e.g. weights so extreme that a matrix loses rank
+        reason = str(e).strip().replace("\n", " ")
+        raise SynthesisError(f"slycot hinfsyn (the reference) failed: {reason}") from e
     return gamma, K, time.perf_counter() - t0
 
 
@@ -335,7 +340,10 @@ def run_design(
     t0 = time.perf_counter()
     rho = weights.grid(settings.grid_points)
     log.info("== frozen grid: LMI vs slycot γ at %d points", rho.size)
-    grid = frozen_grid(plant, weights, rho, known={r.point: r for r in lti.values()})
+    try:
+        grid = frozen_grid(plant, weights, rho, known={r.point: r for r in lti.values()})
+    except SynthesisError as e:
+        raise SynthesisError(f"{where}frozen grid between the design points: {e}") from e
     worst = max(grid, key=lambda row: abs(row["ratio"] - 1.0))
     log.info("   worst ratio %.5f at ρ = %.3f°", worst["ratio"], worst["rho_deg"])
     step("frozen_grid", t0)

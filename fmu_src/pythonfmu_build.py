@@ -4,8 +4,9 @@ Each FMU bundles the runtime package fmu_src/runtime under a package name unique
 hash of model name, runtime code and resources) plus a generated slave script `<Model>_<hash>.py`,
 so that all the FMUs can share one Python interpreter. Resources of every FMU: parameters.json
 (parameter defaults; for the plant the design's MagLevPlant), the controller JSON files it uses,
-the design file (design.toml, if the controllers folder has one) and requirements.txt (numpy). The slave classes carry the package version. The native
-builder describes its FMUs with the same slave's modelDescription (model_description).
+the design file (design.toml, if the controllers folder has one) and requirements.txt (numpy).
+The slave classes carry the package version. The native builder describes its FMUs with the same
+slave's modelDescription (model_description).
 """
 
 from __future__ import annotations

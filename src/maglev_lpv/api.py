@@ -158,7 +158,9 @@ def build_fmus(
     ----------
     design_or_controllers : Design or path
         A ``Design`` or the folder of controller JSON files (``maglev-lpv design --out D``
-        writes them to ``D/controllers``).
+        writes them to ``D/controllers``, with the design file as ``design.toml``). The plant
+        FMU takes its parameters (J, τ_max, disturbance) from the design file, the paper's
+        without one; every FMU carries the file in its ``resources/``.
     out : path
         Output folder; one ``<Model>.fmu`` per model. It is replaced as a whole, and only when
         every FMU has been built (a failed build leaves the previous folder as it was).
@@ -186,6 +188,7 @@ def build_fmus(
     >>> fmus["LpvController"].name
     'LpvController.fmu'
     """
+    from maglev_lpv.design.designfile import DESIGN_FILE_NAME
     from maglev_lpv.design.pipeline import Design
     from maglev_lpv.fmu_src.build import build_fmus as build
 
@@ -201,6 +204,8 @@ def build_fmus(
         if isinstance(design_or_controllers, Design):
             for name, table in design_or_controllers.controllers.items():
                 table.write(Path(tmp) / f"{name}.json")
+            if (f := design_or_controllers.design_file) is not None:  # the plant's parameters
+                (Path(tmp) / DESIGN_FILE_NAME).write_text(f.text)
             controllers = Path(tmp)
         else:
             controllers = Path(design_or_controllers)
