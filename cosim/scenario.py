@@ -184,9 +184,10 @@ class Scenario:
 
     def on_plant(self, constants: dict[str, float]) -> Scenario:
         """A copy whose plant constants not given in the scenario are `constants` (e.g. those
-        of the designed plant an FMU set carries) instead of design.plant's defaults."""
+        of the designed plant an FMU set carries) instead of design.plant's defaults; its
+        fingerprint stays that of the scenario as given."""
         base = {k: float(v) for k, v in constants.items() if k in PLANT_CONSTANTS}
-        return dataclasses.replace(self, plant={**base, **self.plant})
+        return dataclasses.replace(self, plant={**base, **self.plant}, sha256=self.fingerprint)
 
     def plant_parameters(self) -> dict[str, float]:
         """All MagLevPlant.fmu parameters for this scenario [SI]."""

@@ -311,6 +311,19 @@ def test_a_changed_J_changes_the_controller_and_the_plant_fmu(tmp_path):
     assert gap < 1e-3 * np.max(np.abs(ours.theta - theirs.theta))
 
 
+def test_a_scenario_on_a_designed_plant_keeps_its_own_keys_and_fingerprint():
+    """The plant constants a scenario does not set come from the FMUs' design, those it sets
+    (scale, sign) stay; the controllers' anti-windup limit follows the designed τ_max."""
+    example = read_design("6u_example").plant
+    sc = resolve_scenario("paper_ramp_1p6_opposing").with_overrides(stop_time_s=60.0)
+    on = sc.on_plant({**example, "disturbance_scale": 1.0, "disturbance_sign": 1.0})
+    p = on.plant_model()
+    assert (p.J, p.tau_max, p.tau_d0) == (example["J"], example["tau_max"], example["tau_d0"])
+    assert (p.disturbance_scale, p.disturbance_sign) == (1.6, -1.0)
+    assert on.fingerprint == sc.fingerprint
+    assert on.controller_fmu_parameters("lpv")["tau_max"] == example["tau_max"]
+
+
 @pytest.mark.slow
 def test_the_6u_example_designs_certifies_and_runs_the_paper_scenarios(tmp_path):
     """The second shipped design: a certified LPV controller, its own plant in the FMUs, the

@@ -67,10 +67,13 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _paper(args: argparse.Namespace) -> int:
+    from maglev_lpv.design.spec import load_design
+
     from .paper.job import run_paper
 
+    spec = load_design(args.design)  # the whole file checked before any output or solve
     with output_folder(Path(args.out)) as tmp:
-        run_paper(tmp, label=str(args.out), kind=args.kind, design=args.design)
+        run_paper(tmp, label=str(args.out), kind=args.kind, design=spec)
     return 0
 
 

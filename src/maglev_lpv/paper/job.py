@@ -14,7 +14,7 @@ from typing import Any
 from maglev_lpv.cosim.master import CoSimulation
 from maglev_lpv.cosim.run import Run, run_scenario, write_runs
 from maglev_lpv.cosim.scenario import load_scenario, shipped_scenarios
-from maglev_lpv.design.spec import load_design
+from maglev_lpv.design.spec import DesignSpec, load_design
 
 from ..api import build_fmus, design_controllers
 from .figures import SIGNALS, anti_windup_figure, fig6
@@ -55,7 +55,7 @@ def run_paper(
     make_design: Callable[[], Any] | None = None,
     label: str | None = None,
     kind: str = "pythonfmu",
-    design: str | Path | None = None,
+    design: str | Path | DesignSpec | None = None,
 ) -> Path:
     """The paper job: the paper's design, FMUs, every shipped scenario, figures, report.md.
 
