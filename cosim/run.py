@@ -8,11 +8,17 @@ import hashlib
 import json
 import logging
 import math
+import multiprocessing
+import os
+import threading
 import time
 import zipfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from threadpoolctl import threadpool_limits
 
 from maglev_lpv.errors import FmuError, ParameterError
 from maglev_lpv.interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
@@ -103,28 +109,45 @@ def summary_line(metrics: dict[str, float | None]) -> str:
     )
 
 
-def run_one(scenario: Scenario, sim: CoSimulation, controller: str) -> Run:
-    """Run `controller` in `scenario` through the FMUs of `sim` and compute its metrics."""
+def simulate_one(scenario: Scenario, sim: CoSimulation, controller: str) -> Run:
+    """Run `controller` in `scenario` through the FMUs of `sim` and compute its metrics (no log
+    record: `log_run` writes it where the run is collected)."""
     start = time.perf_counter()
     traj = sim.run(scenario, controller)
     seconds = time.perf_counter() - start
     metrics = compute_metrics(
         traj, scenario.reference.start, scenario.reference.final, scenario.plant_model().tau_max
     )
-    log.info(
-        "  [%s] %s: %d steps of %g s in %.1f s; %s",
-        scenario.name,
-        controller,
-        scenario.n_steps,
-        scenario.step,
-        seconds,
-        summary_line(metrics),
-        extra={"run": f"{scenario.name} @ {scenario.step:g} s / {controller}", "seconds": seconds},
-    )
     tables = sim.controller_tables(controller)
     return Run(
         scenario, controller, traj, metrics, seconds, tables, provenance(scenario, sim, controller)
     )
+
+
+def log_run(run: Run) -> None:
+    """The log record of a finished run (its `run` and `seconds` extras are what the benchmarks
+    collect)."""
+    scenario = run.scenario
+    log.info(
+        "  [%s] %s: %d steps of %g s in %.1f s; %s",
+        scenario.name,
+        run.controller,
+        scenario.n_steps,
+        scenario.step,
+        run.seconds,
+        summary_line(run.metrics),
+        extra={
+            "run": f"{scenario.name} @ {scenario.step:g} s / {run.controller}",
+            "seconds": run.seconds,
+        },
+    )
+
+
+def run_one(scenario: Scenario, sim: CoSimulation, controller: str) -> Run:
+    """Run `controller` in `scenario` through the FMUs of `sim` and compute its metrics."""
+    run = simulate_one(scenario, sim, controller)
+    log_run(run)
+    return run
 
 
 def run_scenario(
@@ -133,6 +156,65 @@ def run_scenario(
     """Run `controllers` (default: the scenario's) through the FMUs of `sim`."""
     chosen = scenario.controllers if controllers is None else tuple(controllers)
     return [run_one(scenario, sim, c) for c in chosen]
+
+
+_worker_sim: CoSimulation | None = None  # the FMUs of a run_tasks worker process
+
+
+def _worker_start(fmus: Path) -> None:
+    """Initializer of a run_tasks worker: one BLAS thread (the workers fill the cores; OpenBLAS's
+    own threads would oversubscribe them) and the worker's own instances of the FMUs."""
+    global _worker_sim
+    threadpool_limits(1)
+    _worker_sim = CoSimulation(fmus)
+
+
+def _worker_run(scenario: Scenario, controller: str) -> Run:
+    assert _worker_sim is not None, "run_tasks worker without FMUs"
+    return simulate_one(scenario, _worker_sim, controller)
+
+
+def default_workers() -> int:
+    """Worker processes of run_tasks: one per core."""
+    return os.cpu_count() or 1
+
+
+def run_tasks(
+    fmus: Path, tasks: Sequence[tuple[Scenario, str]], workers: int | None = None
+) -> Iterator[Run]:
+    """The runs of `tasks` ((scenario, controller) pairs), in task order, with the FMUs in
+    folder `fmus`: on `workers` forked worker processes (default: default_workers()) each with
+    its own FMU instances, or in this process when workers is 1, fork is not available or
+    another thread runs (forking a threaded process may deadlock the child). Every run is
+    independent (its FMUs are initialized from the scenario), so the results are the same
+    either way. The log record of each run is written here, in task order.
+    """
+    workers = default_workers() if workers is None else workers
+    if not (isinstance(workers, int) and workers >= 1):
+        raise ParameterError(f"workers = {workers!r} is invalid: allowed an integer >= 1")
+    workers = min(workers, len(tasks))
+    if (
+        workers <= 1
+        or "fork" not in multiprocessing.get_all_start_methods()
+        or threading.active_count() > 1
+    ):
+        log.info("%d runs in this process", len(tasks))
+        with CoSimulation(fmus) as sim:
+            for scenario, controller in tasks:
+                yield run_one(scenario, sim, controller)
+        return
+    log.info("%d runs on %d worker processes", len(tasks), workers)
+    pool = ProcessPoolExecutor(
+        workers, multiprocessing.get_context("fork"), _worker_start, (Path(fmus),)
+    )
+    try:
+        futures = [pool.submit(_worker_run, s, c) for s, c in tasks]
+        for future in futures:
+            run = future.result()
+            log_run(run)
+            yield run
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _clean(value: object) -> object:

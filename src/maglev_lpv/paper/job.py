@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import logging
 import time
 from collections.abc import Callable, Iterator
@@ -10,8 +11,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from maglev_lpv.cosim.master import CoSimulation
-from maglev_lpv.cosim.run import Run, run_scenario, write_runs
+from maglev_lpv.cosim.run import Run, run_tasks, write_runs
 from maglev_lpv.cosim.scenario import load_scenario, shipped_scenarios
 from maglev_lpv.design.settings import PAPER_DESIGN
 
@@ -54,13 +54,16 @@ def run_paper(
     make_design: Callable[[], Any] = design_controllers,
     label: str | None = None,
     kind: str = "pythonfmu",
+    workers: int | None = None,
 ) -> Path:
     """The paper job: the paper's design, FMUs, every shipped scenario, figures, report.md.
 
     make_design: returns the design (an object with write(out) and summary(), by default
     maglev_lpv.design_controllers() with the paper's settings); label: the output folder as the
     report names it (default `out`; the command line writes into a temporary folder that becomes
-    --out); kind: the FMUs to build and run (interface.FMU_KINDS), named in the report.
+    --out); kind: the FMUs to build and run (interface.FMU_KINDS), named in the report;
+    workers: processes that run the simulations (cosim.run.run_tasks; default one per core,
+    1: all in this process, as before; the results are the same).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -78,24 +81,26 @@ def run_paper(
         key=lambda p: (first.index(p.stem) if p.stem in first else len(first), p.stem),
     )
     scenarios = {p.stem: load_scenario(p) for p in paths}
-    fine_runs: list[Run] = []
-    with CoSimulation(out / "fmus") as sim:
-        with stage("simulation", "co-simulation of every shipped scenario", stages):
-            for scenario in scenarios.values():
-                for run in run_scenario(scenario, sim):
-                    runs[scenario.name, run.controller] = run
-        with stage("anti-windup", "the slews again with anti-windup", stages):
-            for name in ANTI_WINDUP:
-                scenario = dataclasses.replace(
-                    scenarios[name].with_overrides(anti_windup=True), name=name + AW_SUFFIX
-                )
-                for run in run_scenario(scenario, sim):
-                    runs[scenario.name, run.controller] = run
-            write_runs(list(runs.values()), out / "runs")
-        with stage("fine", f"paper runs again at a {FINE_STEP_S} s step", stages):
-            for name in first:
-                scenario = dataclasses.replace(scenarios[name], step=FINE_STEP_S)
-                fine_runs += run_scenario(scenario, sim, FINE_STEP_CONTROLLERS)
+    anti_windup = [
+        dataclasses.replace(scenarios[name].with_overrides(anti_windup=True), name=name + AW_SUFFIX)
+        for name in ANTI_WINDUP
+    ]
+    fine = [dataclasses.replace(scenarios[name], step=FINE_STEP_S) for name in first]
+    # every run of the three stages is queued at once (the workers never wait for a stage to
+    # end); a stage's time is until its last run is in
+    plain = [(sc, c) for sc in scenarios.values() for c in sc.controllers]
+    aw = [(sc, c) for sc in anti_windup for c in sc.controllers]
+    fine_tasks = [(sc, c) for sc in fine for c in FINE_STEP_CONTROLLERS]
+    done = run_tasks(out / "fmus", plain + aw + fine_tasks, workers)
+    with stage("simulation", "co-simulation of every shipped scenario", stages):
+        for run in itertools.islice(done, len(plain)):
+            runs[run.scenario.name, run.controller] = run
+    with stage("anti-windup", "the slews again with anti-windup", stages):
+        for run in itertools.islice(done, len(aw)):
+            runs[run.scenario.name, run.controller] = run
+        write_runs(list(runs.values()), out / "runs")
+    with stage("fine", f"paper runs again at a {FINE_STEP_S} s step", stages):
+        fine_runs = list(done)
     with stage("report", "figures and report", stages):
         for direction in DIRECTIONS:
             for signal in SIGNALS:

@@ -1,0 +1,65 @@
+"""run_tasks: the runs of a task list on worker processes are the runs of the same tasks in one
+process, in task order, each logged once by the caller's process."""
+
+import dataclasses
+import logging
+
+import numpy as np
+import pytest
+
+from maglev_lpv.cosim.run import run_tasks
+from maglev_lpv.cosim.scenario import parse_scenario
+from maglev_lpv.errors import ParameterError
+
+
+def ramp(stop: float, disturbance_scale: float = 1.0):
+    return parse_scenario(
+        {
+            "controllers": ["lpv", "switching", "hinf_pointing"],
+            "stop_time_s": stop,
+            "step_s": 0.1,
+            "reference": {
+                "profile": "ramp",
+                "start_time_s": 5.0,
+                "rate_deg_s": 1.0,
+                "final_deg": 20,
+            },
+            "plant": {"disturbance_scale": disturbance_scale},
+        },
+        "ramp",
+    )
+
+
+def tasks():
+    a, b = ramp(40.0), ramp(25.0, 1.6)
+    b = dataclasses.replace(b, name="ramp_high")
+    return [(a, "lpv"), (b, "switching"), (a, "hinf_pointing"), (b, "lpv"), (a, "switching")]
+
+
+def test_workers_give_the_runs_of_one_process_in_task_order(built, caplog):
+    folder = built.folder
+    with caplog.at_level(logging.INFO, logger="maglev_lpv"):
+        one = list(run_tasks(folder, tasks(), workers=1))
+        two = list(run_tasks(folder, tasks(), workers=2))
+    assert "5 runs on 2 worker processes" in caplog.text
+    assert [(r.scenario.name, r.controller) for r in two] == [(s.name, c) for s, c in tasks()]
+    for a, b in zip(one, two, strict=True):
+        np.testing.assert_array_equal(a.trajectory.as_array(), b.trajectory.as_array())
+        assert a.metrics == b.metrics and a.tables == b.tables
+    records = [r for r in caplog.records if getattr(r, "run", None)]
+    assert len(records) == 10  # each run logged once, by this process
+    assert (
+        records[5].run == "ramp @ 0.1 s / lpv" and records[6].run == "ramp_high @ 0.1 s / switching"
+    )
+
+
+def test_a_failing_run_in_a_worker_is_raised_here(built):
+    bad = dataclasses.replace(ramp(10.0), controller_parameters={"lpv": {"no_such": 1.0}})
+    with pytest.raises(Exception, match="no_such"):
+        list(run_tasks(built.folder, [(ramp(10.0), "lpv"), (bad, "lpv")], workers=2))
+
+
+@pytest.mark.parametrize("workers", [0, -1, 1.5, "2"])
+def test_bad_worker_count_is_refused(built, workers):
+    with pytest.raises(ParameterError, match="workers"):
+        list(run_tasks(built.folder, tasks(), workers=workers))
