@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,6 +23,7 @@ from maglev_lpv.errors import SynthesisError
 
 from .analysis import loop_margins
 from .artifacts import ControllerTable
+from .background import Background
 from .certificate import Certificate, certify
 from .genplant import GenPlant, Scaling, generalized_plant
 from .hinf import STORAGE_BOUND, closed_loop, design_scaling, hinf_norm
@@ -85,7 +87,7 @@ def synthesize_lpv(
     backoff: float = PAPER_DESIGN.backoff,
     table_points: int = PAPER_DESIGN.table_points,
     representation: Representation = PAPER_DESIGN.representation,
-    frozen_gamma: np.ndarray | None = None,
+    frozen_gamma: np.ndarray | Callable[[], np.ndarray] | None = None,
 ) -> LpvDesign:
     """LPV controller K(ρ) for the scheduled weights; ν [rad/s] bounds |ρ̇|.
 
@@ -95,7 +97,9 @@ def synthesize_lpv(
     r = ρ/ρ_a. representation "grid": the table holds the controller at the synthesis grid
     points; "dense": the reconstruction formula at table_points evenly spaced ρ.
     frozen_gamma: the frozen LTI optima at the grid points if already known (the design
-    pipeline's frozen grid has them); otherwise they are computed here.
+    pipeline's frozen grid has them), or a function that returns them (called after the
+    synthesis LMIs: the pipeline solves its frozen grid meanwhile in another process);
+    otherwise they are computed here.
     """
     say = log.info
     require(isinstance(grid_points, int) and grid_points >= 2, "grid_points", grid_points, ">= 2")
@@ -121,20 +125,20 @@ def synthesize_lpv(
         f"{np.degrees(rho[-1]):.4g}°] assembled"
     )
 
-    t1 = time.perf_counter()
-    if frozen_gamma is None:
-        frozen = frozen_optima(gs)
-    else:
-        frozen = np.asarray(frozen_gamma, dtype=float)
-        require(frozen.shape == rho.shape, "frozen_gamma", frozen.shape, f"shape {rho.shape}")
-    times["frozen_s"] = time.perf_counter() - t1
-    say(f"LPV: frozen LTI optima {frozen.min():.4g}…{frozen.max():.4g} ({times['frozen_s']:.1f} s)")
-
     t2 = time.perf_counter()
     say(f"LPV: minimizing γ ({structure}, basis {basis.describe()}, ν = {np.degrees(nu):g}°/s)")
     opt, sol = lpv_lmis(gs, rho, basis, nu, structure, backoff)
     gamma = sol.gamma
     times["synthesis_s"] = time.perf_counter() - t2
+
+    t1 = time.perf_counter()
+    if frozen_gamma is None:
+        frozen = frozen_optima(gs)
+    else:
+        frozen = np.asarray(frozen_gamma() if callable(frozen_gamma) else frozen_gamma, dtype=float)
+        require(frozen.shape == rho.shape, "frozen_gamma", frozen.shape, f"shape {rho.shape}")
+    times["frozen_s"] = time.perf_counter() - t1
+    say(f"LPV: frozen LTI optima {frozen.min():.4g}…{frozen.max():.4g} ({times['frozen_s']:.1f} s)")
 
     t3 = time.perf_counter()
     table_rho = rho if representation == "grid" else table_grid(rho[0], rho[-1], table_points)
@@ -299,14 +303,17 @@ def certified_lpv(
     plant: MagLevPlant,
     weights: ScheduledWeights,
     settings: DesignSettings = PAPER_DESIGN,
-    frozen_gamma: np.ndarray | None = None,
+    frozen_gamma: np.ndarray | Callable[[], np.ndarray] | None = None,
+    parallel: bool = True,
 ) -> CertifiedLpv:
     """LPV synthesis, certificate and dense checks; raises SynthesisError unless all pass.
 
     A controller table is returned only if the rate-bounded certificate (on the synthesis grid
     and its midpoints, of the table as shipped) and every frozen H∞ norm on
     settings.check_points evenly spaced ρ stay within settings.check_tolerance·γ and every frozen
-    closed loop is stable. frozen_gamma: the frozen LTI optima on the synthesis grid, if known.
+    closed loop is stable. frozen_gamma: the frozen LTI optima on the synthesis grid, if known
+    (or a function that returns them: synthesize_lpv). parallel: the dense checks run in a forked
+    child while this process certifies (design.background; the results are the same).
     """
     d = synthesize_lpv(
         plant,
@@ -320,6 +327,8 @@ def certified_lpv(
         representation=settings.representation,
         frozen_gamma=frozen_gamma,
     )
+    dense = np.linspace(weights.rho_p, weights.rho_a, settings.check_points)
+    beside = Background(lambda: dense_checks(plant, weights, d.table, dense), fork=parallel)
     t1 = time.perf_counter()
     cert_rho = certificate_grid(d.rho_grid)
     cert = certify_design(plant, weights, d, rho=cert_rho)
@@ -334,19 +343,18 @@ def certified_lpv(
         d.times["certificate_s"],
     )
 
-    t2 = time.perf_counter()
-    dense = np.linspace(weights.rho_p, weights.rho_a, settings.check_points)
-    checks = dense_checks(plant, weights, d.table, dense)
-    d.times["dense_checks_s"] = time.perf_counter() - t2
+    checks = beside.result()
+    d.times["dense_checks_s"] = beside.seconds
     norms, poles = checks.frozen_hinf, checks.max_pole_real
     log.info(
         "LPV: dense grid (%d points): max frozen ‖F_l‖∞ = %.4g, min PM = %.2f°, "
-        "min |GM| = %.2f dB (%.1f s)",
+        "min |GM| = %.2f dB (%.1f s%s)",
         dense.size,
         norms.max(),
         checks.min_pm_deg,
         checks.min_gm_db,
         d.times["dense_checks_s"],
+        ", beside the certificate" if beside.forked else "",
     )
     limit = settings.check_tolerance * d.gamma
     if cert.gamma > limit or norms.max() > limit or poles.max() >= 0:

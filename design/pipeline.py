@@ -13,11 +13,11 @@ slewing). It is documentary only: a one-entry table is the same controller at ev
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
 from dataclasses import dataclass, field
-from functools import partial
 from pathlib import Path
 
 import control as ct
@@ -26,6 +26,7 @@ import numpy as np
 from . import figures
 from .analysis import margins
 from .artifacts import ControllerTable
+from .background import Background
 from .hinf import SS, LtiDesign, slycot_hinfsyn, synthesize_lti
 from .lpv import CertifiedLpv, certified_lpv
 from .plant import NOMINAL_PLANT, MagLevPlant, require
@@ -123,11 +124,11 @@ class Design:
         w, lti, folder = self.weights, self.lti, Path(folder)
         lti_loops = [(n, r.design.K, r.point) for n, r in lti.items()]
         jobs = [
-            partial(figures.plot_weights, w, folder / "weights.png"),
-            partial(
+            functools.partial(figures.plot_weights, w, folder / "weights.png"),
+            functools.partial(
                 figures.plot_schedule, w, folder / "weight_schedule.png", self.settings.grid_points
             ),
-            partial(
+            functools.partial(
                 figures.plot_loop_shapes,
                 lti_loops,
                 folder / "loop_shapes_hinf.png",
@@ -136,12 +137,12 @@ class Design:
                     for n, r in lti.items()
                 ],
             ),
-            partial(
+            functools.partial(
                 figures.plot_margins,
                 {n: r.margins for n, r in lti.items()},
                 folder / "margins_hinf.png",
             ),
-            partial(
+            functools.partial(
                 figures.plot_gamma_grid,
                 [row["rho_deg"] for row in self.frozen_grid],
                 [row["gamma_lmi"] for row in self.frozen_grid],
@@ -168,14 +169,14 @@ def lpv_figure_jobs(
     d, dense, deg = lpv.design, lpv.dense, np.degrees
     pick = [weights.rho_p, 0.5 * np.pi, weights.rho_a]
     return [
-        partial(
+        functools.partial(
             figures.margins_vs_rho,
             deg(dense.rho),
             dense.margins["pm_deg"],
             np.c_[dense.margins["gm_db_upper"], dense.margins["gm_db_lower"]],
             folder / "lpv_margins.png",
         ),
-        partial(
+        functools.partial(
             figures.plot_loop_shapes,
             [(f"LPV ρ = {deg(r):.3g}°", d.table.at(r), weights.at(r)) for r in pick],
             folder / "lpv_loop_shapes.png",
@@ -184,7 +185,7 @@ def lpv_figure_jobs(
                 for r in (weights.rho_p, weights.rho_a)
             ],
         ),
-        partial(
+        functools.partial(
             figures.plot_gamma_lpv,
             deg(d.rho_grid),
             d.frozen_gamma,
@@ -280,13 +281,16 @@ def run_design(
     weights: ScheduledWeights | None = None,
     settings: DesignSettings = PAPER_DESIGN,
     lpv: bool = True,
+    parallel: bool = True,
 ) -> Design:
     """Run the design (no file I/O): LTI controllers, frozen grid, certified LPV controller.
 
     plant: default the nominal MagLev plant; weights: default the paper's weights for the
     plant's τ_max; settings: rate bound, grid, structure, back-off (default the paper's);
-    lpv=False skips the LPV synthesis. Raises SynthesisError when an SDP fails or the LPV
-    controller fails its certificate or checks.
+    lpv=False skips the LPV synthesis; parallel: the frozen grid and the dense checks run in
+    forked children beside the LPV synthesis and its certificate (design.background; the
+    results are the same; False: one after the other in this process). Raises SynthesisError
+    when an SDP fails or the LPV controller fails its certificate or checks.
     """
     plant = NOMINAL_PLANT if plant is None else plant
     weights = paper_weights(tau_max=plant.tau_max) if weights is None else weights
@@ -317,13 +321,22 @@ def run_design(
     }
     step("lti_synthesis", t0)
 
-    t0 = time.perf_counter()
     rho = weights.grid(settings.grid_points)
     log.info("== frozen grid: LMI vs slycot γ at %d points", rho.size)
-    grid = frozen_grid(plant, weights, rho, known={r.point: r for r in lti.values()})
-    worst = max(grid, key=lambda row: abs(row["ratio"] - 1.0))
-    log.info("   worst ratio %.5f at ρ = %.3f°", worst["ratio"], worst["rho_deg"])
-    step("frozen_grid", t0)
+    known = {r.point: r for r in lti.values()}
+    # the LPV synthesis needs the frozen optima only to report them: with `parallel`, the grid
+    # is solved in a forked child meanwhile (design.background)
+    grid_job = Background(lambda: frozen_grid(plant, weights, rho, known), fork=lpv and parallel)
+
+    @functools.cache
+    def grid() -> list[dict]:
+        rows = grid_job.result()
+        worst = max(rows, key=lambda row: abs(row["ratio"] - 1.0))
+        log.info("   worst ratio %.5f at ρ = %.3f°", worst["ratio"], worst["rho_deg"])
+        times["frozen_grid"] = grid_job.seconds
+        where = " (beside the LPV synthesis)" if grid_job.forked else ""
+        log.info("== frozen_grid: %.2f s%s", grid_job.seconds, where)
+        return rows
 
     certified = None
     if lpv:
@@ -334,10 +347,15 @@ def run_design(
             settings.nu_deg_s,
             settings.grid_points,
         )
-        # the frozen grid above solved the frozen LTI problems already: not again
-        frozen = np.array([row["gamma_lmi"] for row in grid])
-        certified = certified_lpv(plant, weights, settings, frozen_gamma=frozen)
+        certified = certified_lpv(
+            plant,
+            weights,
+            settings,
+            frozen_gamma=lambda: np.array([row["gamma_lmi"] for row in grid()]),
+            parallel=parallel,
+        )
         step("lpv", t0)
+    rows = grid()
     times["total"] = time.perf_counter() - t_start
     log.info("== design done in %.2f s", times["total"])
-    return Design(plant, weights, settings, lti, grid, certified, times)
+    return Design(plant, weights, settings, lti, rows, certified, times)
