@@ -15,7 +15,7 @@ from typing import Any
 
 from maglev_lpv.metadata import environment
 
-AREAS = ("synthesis", "cosim", "campaign", "native", "paper")
+AREAS = ("targets", "synthesis", "cosim", "campaign", "native", "paper")
 DEFAULT_OUT = Path(__file__).parent / "results.json"
 
 
@@ -100,6 +100,13 @@ def main(argv: list[str] | None = None) -> int:
             data = prepare(work, args.controllers)
             res["meta"]["design_s"], res["meta"]["fmus_build_s"] = data.design_s, data.fmus_s
             print(f"   design {data.design_s:.1f} s, FMUs {data.fmus_s:.1f} s", flush=True)
+        if "targets" in areas:
+            from benchmarks import targets
+
+            print("== targets: design, paper job, native simulate vs their baselines …", flush=True)
+            res["targets"] = targets.run(
+                data.controllers if data else args.controllers, args.repeats or 3, args.quick
+            )
         if "synthesis" in areas:
             from benchmarks import synthesis
 

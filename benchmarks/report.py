@@ -28,8 +28,66 @@ def _met(flag: bool | None) -> str:
     return "" if flag is None else ("**met**" if flag else "**missed**")
 
 
-def rows(res: dict[str, Any]) -> list[Row]:
+def target_rows(res: dict[str, Any]) -> list[Row]:
+    """The targets of benchmarks.targets: each with its baseline and the speed-up in one run."""
+    tg = res.get("targets") or {}
     out: list[Row] = []
+    d = tg.get("design")
+    if d:
+        g = d["guarantee"]
+        med, spread, n = _t(d["new_s"], "s", 1)
+        out.append(
+            (
+                "target: design",
+                "`maglev-lpv design` process",
+                med,
+                f"{spread}; baseline (one process, one step after the other) "
+                f"{d['baseline_s']['median']:.1f} s, speed-up {d['speedup']['median']:.2f}×; "
+                f"certificate {g['certificate']:.5g} vs 1.05 γ = {1.05 * g['gamma']:.5g}; "
+                f"controllers identical: {d['controllers_identical']}",
+                n,
+                f"≤ {d['target_s']:g} s {_met(d['met'])}",
+            )
+        )
+    for kind in ("pythonfmu", "native"):
+        p = tg.get(f"paper_{kind}")
+        if not p:
+            continue
+        med, spread, n = _t(p["new_s"], "s", 1)
+        st = p.get("stages_s", {}).get("new", {})
+        out.append(
+            (
+                f"target: paper ({kind})",
+                "run_paper (design, FMUs, 68 runs, report)",
+                med,
+                f"{spread}; baseline (workers=1, one-process design) "
+                f"{p['baseline_s']['median']:.1f} s, speed-up {p['speedup']['median']:.2f}×; "
+                f"results identical: {p['results_identical']}; stages "
+                + ", ".join(f"{k} {v:.1f}" for k, v in st.items()),
+                n,
+                f"≤ {p['target_s']:g} s {_met(p['met'])}",
+            )
+        )
+    sim = tg.get("simulate")
+    if sim:
+        med, spread, n = _t(sim["beyond_start_s"], "s", 2)
+        out.append(
+            (
+                "target: simulate (native)",
+                f"LPV ramp 600 s at 10 ms ({sim['steps']} steps), beyond process start",
+                med,
+                f"{spread}; RTF {sim['rtf_beyond_start']:.0f}; process "
+                f"{sim['process_s']['median']:.2f} s, start {sim['startup_s']['median']:.2f} s; "
+                "split " + ", ".join(f"{k} {v:.2f}" for k, v in sim["split_s"].items()),
+                n,
+                f"RTF ≥ {sim['target_rtf']:g} {_met(sim['met'])}",
+            )
+        )
+    return out
+
+
+def rows(res: dict[str, Any]) -> list[Row]:
+    out: list[Row] = target_rows(res)
     syn = res.get("synthesis") or {}
     for name, d in (syn.get("lti") or {}).items():
         out.append(

@@ -104,3 +104,20 @@ def test_campaign_benchmark_runs_at_tiny_sizes(built, tmp_path: Path) -> None:
     )
     table = report.markdown({"campaign": res})
     assert "| campaign throughput |" in table and "| campaign Dask overhead |" in table
+
+
+def test_simulate_target_splits_the_time_beyond_start(built_native, tmp_path: Path) -> None:
+    """The native simulate target on a 1 s ramp: RTF from the process walls, every part of the
+    split measured, and its row in the table names the target."""
+    from benchmarks import report, targets
+
+    res = targets.simulate(built_native.folder, 1, stop_s=1.0)
+    assert res["steps"] == 100
+    beyond = res["process_s"]["median"] - res["startup_s"]["median"]
+    assert res["beyond_start_s"]["median"] == pytest.approx(beyond)
+    assert res["rtf_beyond_start"] == pytest.approx(1.0 / beyond)
+    parts = res["split_s"]
+    assert set(parts) == {"FMU loading", "stepping", "metrics", "provenance", "CSV", "rest"}
+    assert all(parts[k] > 0 for k in ("FMU loading", "stepping", "CSV"))
+    (row,) = report.target_rows({"targets": {"simulate": res}})
+    assert row[0] == "target: simulate (native)" and "RTF ≥ 2000" in row[5]

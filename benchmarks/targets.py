@@ -1,0 +1,263 @@
+"""The speed targets where users iterate, each against its baseline measured in the same run.
+
+- `maglev-lpv design --out D` as a process, against the same design with the independent steps
+  one after the other in one process (run_design(parallel=False): the code path before the
+  frozen grid and the dense checks ran beside the synthesis and the certificate), alternately.
+  Target ≤ TARGET_DESIGN_S with the certificate guarantee (proved bound ≤ 1.05 γ, checked here).
+- `maglev-lpv paper` (run_paper) with pythonfmu FMUs and with --kind native, against
+  run_paper(workers=1) with the one-process design (everything one after the other, as before);
+  the two must give the same controllers and the same metrics (every metrics.json entry but its
+  provenance, which holds the UTC time and the BLAS thread count). Targets TARGET_PAPER_S.
+- The native LPV ramp (600 s at 10 ms) through `maglev-lpv simulate`: real-time factor beyond
+  process start, i.e. 600 s / (process wall − the wall of a process that only imports what
+  simulate imports). Target ≥ TARGET_SIMULATE_RTF. The split beyond start (FMU loading,
+  stepping, metrics, CSV) is measured in this process by timing wrappers around those calls.
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+import json
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from benchmarks.timing import Stat, timed
+
+TARGET_DESIGN_S = 5.0
+TARGET_PAPER_S = {"pythonfmu": 45.0, "native": 20.0}
+TARGET_SIMULATE_RTF = 2000.0
+RAMP_STEP_S = 0.01
+BASELINE_DESIGN = (
+    "import sys; from pathlib import Path; from maglev_lpv.design.pipeline import run_design; "
+    "run_design(parallel=False).write(Path(sys.argv[1]))"
+)
+SIMULATE_IMPORTS = (
+    "import maglev_lpv.cli, maglev_lpv.api, maglev_lpv.cosim.run, maglev_lpv.cosim.scenario"
+)
+
+
+def _process(cmd: list[str]) -> float:
+    """Wall time [s] of a subprocess that must succeed."""
+    start = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True)
+    return time.perf_counter() - start
+
+
+def _guarantee(out: Path) -> dict[str, Any]:
+    """The LPV certificate and γ of a design folder, and whether bound ≤ 1.05 γ holds."""
+    s = json.loads((out / "design" / "summary.json").read_text())
+    lpv = s["lpv"]
+    cert = lpv["certificate"]["gamma"]
+    return {"certificate": cert, "gamma": lpv["gamma"], "met": cert <= 1.05 * lpv["gamma"]}
+
+
+def design(repeats: int) -> dict[str, Any]:
+    """`maglev-lpv design` vs the one-process baseline, alternately; both as processes."""
+    new, base, ratio = Stat(), Stat(), Stat()
+    with tempfile.TemporaryDirectory(prefix="maglev_bench_design_") as tmp:
+        root = Path(tmp)
+        for i in range(max(1, repeats)):
+            runs = [
+                ("new", [sys.executable, "-m", "maglev_lpv.cli", "design", "--out"]),
+                ("base", [sys.executable, "-c", BASELINE_DESIGN]),
+            ]
+            walls = {}
+            for name, cmd in runs if i % 2 == 0 else runs[::-1]:
+                walls[name] = _process([*cmd, str(root / f"{name}{i}")])
+            new.add(walls["new"])
+            base.add(walls["base"])
+            ratio.add(walls["base"] / walls["new"])
+            print(f"    design: {walls['new']:.1f} s, baseline {walls['base']:.1f} s", flush=True)
+        same = all(
+            (root / "new0" / "controllers" / f.name).read_bytes() == f.read_bytes()
+            for f in sorted((root / "base0" / "controllers").glob("*.json"))
+        )
+        guarantee = _guarantee(root / "new0")
+    return {
+        "new_s": new.to_dict(),
+        "baseline_s": base.to_dict(),
+        "speedup": ratio.to_dict(),
+        "target_s": TARGET_DESIGN_S,
+        "met": new.median <= TARGET_DESIGN_S and guarantee["met"],
+        "controllers_identical": same,
+        "guarantee": guarantee,
+    }
+
+
+def _metrics(out: Path) -> list[dict]:
+    """metrics.json entries without their provenance (UTC time, thread count)."""
+    entries = json.loads((out / "runs" / "metrics.json").read_text())
+    return [{k: v for k, v in e.items() if k != "provenance"} for e in entries]
+
+
+def paper(kind: str, repeats: int) -> dict[str, Any]:
+    """run_paper (kind) vs run_paper(workers=1) with the one-process design, alternately."""
+    from benchmarks.mainjob import run as mainjob
+    from maglev_lpv.design.pipeline import run_design
+    from maglev_lpv.paper.job import run_paper
+
+    def baseline(out: Path) -> Path:
+        return run_paper(out, make_design=lambda: run_design(parallel=False), kind=kind, workers=1)
+
+    new, base, ratio = Stat(), Stat(), Stat()
+    same = True
+    stages: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory(prefix="maglev_bench_paper_") as tmp:
+        root = Path(tmp)
+        for i in range(max(1, repeats)):
+            order = [("new", functools.partial(run_paper, kind=kind)), ("base", baseline)]
+            res = {}
+            for name, fn in order if i % 2 == 0 else order[::-1]:
+                res[name] = mainjob(1, keep=root / f"{name}{i}", run_paper=fn)
+            t_new, t_base = res["new"]["total_s"]["median"], res["base"]["total_s"]["median"]
+            new.add(t_new)
+            base.add(t_base)
+            ratio.add(t_base / t_new)
+            stages = {name: r["stages_s"] for name, r in res.items()}
+            a, b = root / f"new{i}" / "paper_0", root / f"base{i}" / "paper_0"
+            same = same and _metrics(a) == _metrics(b)
+            same = same and all(
+                (a / "controllers" / f.name).read_bytes() == f.read_bytes()
+                for f in sorted((b / "controllers").glob("*.json"))
+            )
+            print(f"    paper ({kind}): {t_new:.1f} s, baseline {t_base:.1f} s", flush=True)
+    return {
+        "kind": kind,
+        "new_s": new.to_dict(),
+        "baseline_s": base.to_dict(),
+        "speedup": ratio.to_dict(),
+        "target_s": TARGET_PAPER_S[kind],
+        "met": new.median <= TARGET_PAPER_S[kind],
+        "results_identical": same,
+        "stages_s": {name: {k: v["median"] for k, v in s.items()} for name, s in stages.items()},
+    }
+
+
+class _Split:
+    """Seconds spent in named calls while active (timing wrappers, restored on exit)."""
+
+    def __init__(self, targets: dict[str, tuple[Any, str]]) -> None:
+        self.targets, self.seconds = targets, defaultdict(float)
+        self._saved: list[tuple[Any, str, Any]] = []
+
+    def __enter__(self) -> _Split:
+        for label, (owner, name) in self.targets.items():
+            orig = getattr(owner, name)
+
+            @functools.wraps(orig)
+            def wrapper(*a: Any, _orig: Callable = orig, _label: str = label, **k: Any) -> Any:
+                start = time.perf_counter()
+                try:
+                    return _orig(*a, **k)
+                finally:
+                    self.seconds[_label] += time.perf_counter() - start
+
+            static = isinstance(inspect.getattr_static(owner, name), staticmethod)
+            self._saved.append((owner, name, inspect.getattr_static(owner, name)))
+            setattr(owner, name, staticmethod(wrapper) if static else wrapper)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for owner, name, orig in reversed(self._saved):
+            setattr(owner, name, orig)
+        self._saved.clear()
+
+
+def simulate(native: Path, repeats: int, stop_s: float = 600.0) -> dict[str, Any]:
+    """RTF beyond process start of the native LPV ramp through `maglev-lpv simulate`, and the
+    split of that time (in this process, through cli.main)."""
+    from maglev_lpv import cli
+    from maglev_lpv.cosim import master, run
+    from maglev_lpv.cosim.fmi import Slave
+    from maglev_lpv.cosim.scenario import load_scenario
+    from maglev_lpv.cosim.trajectory import Trajectory
+
+    wall, start, beyond = Stat(), Stat(), Stat()
+    parts: dict[str, Stat] = defaultdict(Stat)
+    with tempfile.TemporaryDirectory(prefix="maglev_bench_simulate_") as tmp:
+        root = Path(tmp)
+        toml = root / "ramp_10ms.toml"
+        toml.write_text(_scenario_toml(stop_s))
+        sc = load_scenario(toml)
+        cmd = [sys.executable, "-m", "maglev_lpv.cli", "-q", "simulate", str(toml), "--fmus"]
+        for i in range(max(1, repeats)):
+            w = _process([*cmd, str(native), "--out", str(root / f"out{i}")])
+            s = _process([sys.executable, "-c", SIMULATE_IMPORTS])
+            wall.add(w)
+            start.add(s)
+            beyond.add(w - s)
+            targets = {
+                "FMU loading": (Slave, "__init__"),
+                "stepping": (master.CoSimulation, "_loop"),
+                "metrics": (run, "compute_metrics"),
+                "provenance": (run, "provenance"),
+                "CSV": (Trajectory, "write_csv"),
+            }
+            with _Split(targets) as split:
+                dt, _ = timed(
+                    lambda i=i: cli.main(
+                        ["-q", "simulate", str(toml), "--fmus", str(native), "--out"]
+                        + [str(root / f"in{i}")]
+                    )
+                )
+            for label, seconds in split.seconds.items():
+                parts[label].add(seconds)
+            parts["rest"].add(dt - sum(split.seconds.values()))
+    rtf = sc.stop_time / beyond.median
+    return {
+        "steps": sc.n_steps,
+        "process_s": wall.to_dict(),
+        "startup_s": start.to_dict(),
+        "beyond_start_s": beyond.to_dict(),
+        "rtf_beyond_start": rtf,
+        "target_rtf": TARGET_SIMULATE_RTF,
+        "met": rtf >= TARGET_SIMULATE_RTF,
+        "split_s": {k: s.median for k, s in parts.items()},
+    }
+
+
+def _scenario_toml(stop_s: float) -> str:
+    """The shipped nominal ramp (paper_ramp_nominal.toml) at RAMP_STEP_S, LPV only, to stop_s."""
+    from maglev_lpv.cosim.scenario import SCENARIO_DIR
+
+    text = (SCENARIO_DIR / "paper_ramp_nominal.toml").read_text()
+    for pattern, line in (
+        (r"^controllers = .*$", 'controllers = ["lpv"]'),
+        (r"^step_s = .*$", f"step_s = {RAMP_STEP_S!r}"),
+        (r"^stop_time_s = .*$", f"stop_time_s = {float(stop_s)!r}"),
+    ):
+        text, n = re.subn(pattern, line, text, count=1, flags=re.MULTILINE)
+        if n != 1:
+            raise RuntimeError(f"paper_ramp_nominal.toml has no line {pattern!r}")
+    return text
+
+
+def run(controllers: Path | None, repeats: int, quick: bool) -> dict[str, Any]:
+    """Every target; `controllers`: the design's controller JSON files for the native FMUs."""
+    from maglev_lpv.fmu_src.build import build_fmus
+
+    out: dict[str, Any] = {}
+    print("  maglev-lpv design vs one-process baseline …", flush=True)
+    out["design"] = design(repeats)
+    for kind in ("native", "pythonfmu"):
+        print(f"  maglev-lpv paper ({kind}) vs one-process baseline …", flush=True)
+        out[f"paper_{kind}"] = paper(kind, 1 if quick else repeats)
+    with tempfile.TemporaryDirectory(prefix="maglev_bench_native_") as tmp:
+        if controllers is None:
+            from maglev_lpv.design.pipeline import run_design
+
+            controllers = Path(tmp) / "controllers"
+            run_design().write(Path(tmp))
+        native = Path(tmp) / "native"
+        build_fmus(controllers, native, kind="native", platforms=["linux64"])
+        print("  maglev-lpv simulate, native LPV ramp at 10 ms …", flush=True)
+        out["simulate"] = simulate(native, repeats)
+    return out
