@@ -62,7 +62,8 @@ def target_rows(res: dict[str, Any]) -> list[Row]:
                 med,
                 f"{spread}; baseline (workers=1, one-process design) "
                 f"{p['baseline_s']['median']:.1f} s, speed-up {p['speedup']['median']:.2f}×; "
-                f"results identical: {p['results_identical']}; stages "
+                f"results identical: {p['results_identical']}, step-sensitivity table "
+                f"identical: {p.get('fine_step_table_identical')}; stages "
                 + ", ".join(f"{k} {v:.1f}" for k, v in st.items()),
                 n,
                 f"≤ {p['target_s']:g} s {_met(p['met'])}",

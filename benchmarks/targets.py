@@ -7,7 +7,9 @@
 - `maglev-lpv paper` (run_paper) with pythonfmu FMUs and with --kind native, against
   run_paper(workers=1) with the one-process design (everything one after the other, as before);
   the two must give the same controllers and the same metrics (every metrics.json entry but its
-  provenance, which holds the UTC time and the BLAS thread count). Targets TARGET_PAPER_S.
+  provenance, which holds the UTC time and the BLAS thread count), and the same table of the
+  step-sensitivity runs in report.md (those run on native FMUs now: fine_native). Targets
+  TARGET_PAPER_S.
 - The native LPV ramp (600 s at 10 ms) through `maglev-lpv simulate`: real-time factor beyond
   process start, i.e. 600 s / (process wall − the wall of a process that only imports what
   simulate imports). Target ≥ TARGET_SIMULATE_RTF. The split beyond start (FMU loading,
@@ -98,6 +100,13 @@ def _metrics(out: Path) -> list[dict]:
     return [{k: v for k, v in e.items() if k != "provenance"} for e in entries]
 
 
+def _fine_table(out: Path) -> list[str]:
+    """The rows of report.md's step-sensitivity table (the fine runs are not in metrics.json)."""
+    text = (out / "report.md").read_text()
+    section = text.split("## Sensitivity to the communication step", 1)[-1].split("\n## ", 1)[0]
+    return [line for line in section.splitlines() if line.startswith("|")]
+
+
 def paper(kind: str, repeats: int) -> dict[str, Any]:
     """run_paper (kind) vs run_paper(workers=1) with the one-process design, alternately."""
     from benchmarks.mainjob import run as mainjob
@@ -105,10 +114,16 @@ def paper(kind: str, repeats: int) -> dict[str, Any]:
     from maglev_lpv.paper.job import run_paper
 
     def baseline(out: Path) -> Path:
-        return run_paper(out, make_design=lambda: run_design(parallel=False), kind=kind, workers=1)
+        return run_paper(
+            out,
+            make_design=lambda: run_design(parallel=False),
+            kind=kind,
+            workers=1,
+            fine_native=False,
+        )
 
     new, base, ratio = Stat(), Stat(), Stat()
-    same = True
+    same = fine_same = True
     stages: dict[str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="maglev_bench_paper_") as tmp:
         root = Path(tmp)
@@ -128,6 +143,8 @@ def paper(kind: str, repeats: int) -> dict[str, Any]:
                 (a / "controllers" / f.name).read_bytes() == f.read_bytes()
                 for f in sorted((b / "controllers").glob("*.json"))
             )
+            fine = _fine_table(a) == _fine_table(b)
+            fine_same = fine and fine_same
             print(f"    paper ({kind}): {t_new:.1f} s, baseline {t_base:.1f} s", flush=True)
     return {
         "kind": kind,
@@ -137,6 +154,7 @@ def paper(kind: str, repeats: int) -> dict[str, Any]:
         "target_s": TARGET_PAPER_S[kind],
         "met": new.median <= TARGET_PAPER_S[kind],
         "results_identical": same,
+        "fine_step_table_identical": fine_same,
         "stages_s": {name: {k: v["median"] for k, v in s.items()} for name, s in stages.items()},
     }
 

@@ -63,3 +63,23 @@ def test_a_failing_run_in_a_worker_is_raised_here(built):
 def test_bad_worker_count_is_refused(built, workers):
     with pytest.raises(ParameterError, match="workers"):
         list(run_tasks(built.folder, tasks(), workers=workers))
+
+
+def test_the_step_sensitivity_runs_use_native_fmus_where_they_build(built, tmp_path):
+    """run_paper's fine runs: native FMUs of the host built beside the job's pythonfmu ones
+    (their runs agree to round-off: test_native_agreement); a native job keeps its own."""
+    import shutil
+
+    from maglev_lpv.cosim.master import CoSimulation
+    from maglev_lpv.fmu_src.native.compiler import toolchain
+    from maglev_lpv.paper.job import FINE_STEP_PLATFORM, _fine_step_fmus
+
+    out = tmp_path / "out"
+    shutil.copytree(built.controllers, out / "controllers")
+    assert _fine_step_fmus(out, "native", tmp_path / "scratch") == out / "fmus"
+    if not toolchain(FINE_STEP_PLATFORM).available:
+        pytest.skip(f"no toolchain for {FINE_STEP_PLATFORM}")
+    folder = _fine_step_fmus(out, "pythonfmu", tmp_path / "scratch")
+    assert folder == tmp_path / "scratch"
+    with CoSimulation(folder) as sim:
+        assert sim.kind("lpv") == "native" and sim.kind("hinf_pointing") == "native"

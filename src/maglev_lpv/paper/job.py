@@ -5,6 +5,9 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import logging
+import platform
+import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -14,6 +17,7 @@ from typing import Any
 from maglev_lpv.cosim.run import Run, run_tasks, write_runs
 from maglev_lpv.cosim.scenario import load_scenario, shipped_scenarios
 from maglev_lpv.design.settings import PAPER_DESIGN
+from maglev_lpv.fmu_src.native.compiler import toolchain
 
 from ..api import build_fmus, design_controllers
 from .figures import SIGNALS, anti_windup_figure, fig6
@@ -24,6 +28,10 @@ log = logging.getLogger(__name__)
 
 FINE_STEP_S = 0.02  # communication step of the step-sensitivity runs [s]
 FINE_STEP_CONTROLLERS = ("lpv", "hinf_pointing")
+FINE_STEP_PLATFORM = "linux64"
+"""The step-sensitivity runs use native FMUs of this platform when it is the host's and it can
+be built, else the job's own: both kinds agree to round-off (2.1e-8 rad with the paper's design)
+and the native ones step 20-30× faster, where these 5× finer runs were a third of the job."""
 ANTI_WINDUP = (
     *RAMPS.values(),
     "step_slew",
@@ -35,6 +43,16 @@ ANTI_WINDUP = (
 AW_SUFFIX = "_aw"
 AW_STEP = "step_slew_opposing"  # the 180° step whose settling the report checks
 AW_FIGURE = ("step_slew_opposing", "small_slew_10deg_opposing", RAMPS[HIGH, OPPOSING])
+
+
+def _fine_step_fmus(out: Path, kind: str, scratch: Path) -> Path:
+    """The FMU folder of the step-sensitivity runs (FINE_STEP_PLATFORM): out/fmus if they are
+    native already or the host's native FMUs cannot be built, else native ones in `scratch`."""
+    host = sys.platform.startswith("linux") and platform.machine() == "x86_64"
+    if kind == "native" or not host or not toolchain(FINE_STEP_PLATFORM).available:
+        return out / "fmus"
+    build_fmus(out / "controllers", scratch, kind="native", platforms=[FINE_STEP_PLATFORM])
+    return scratch
 
 
 @contextmanager
@@ -55,6 +73,7 @@ def run_paper(
     label: str | None = None,
     kind: str = "pythonfmu",
     workers: int | None = None,
+    fine_native: bool = True,
 ) -> Path:
     """The paper job: the paper's design, FMUs, every shipped scenario, figures, report.md.
 
@@ -63,7 +82,9 @@ def run_paper(
     report names it (default `out`; the command line writes into a temporary folder that becomes
     --out); kind: the FMUs to build and run (interface.FMU_KINDS), named in the report;
     workers: processes that run the simulations (cosim.run.run_tasks; default one per core,
-    1: all in this process, as before; the results are the same).
+    1: all in this process, as before; the results are the same); fine_native: the
+    step-sensitivity runs on native FMUs where they can be built (FINE_STEP_PLATFORM), False: on
+    the job's own FMUs.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -72,8 +93,12 @@ def run_paper(
     with stage("design", f"design (ν = {s.nu_deg_s:g} deg/s, {s.grid_points} grid points)", stages):
         d = make_design()
         d.write(out)
+    # native FMUs for the step-sensitivity runs (removed after them, or at exit on an error)
+    scratch = tempfile.TemporaryDirectory(prefix="maglev_paper_fine_")
     with stage("FMUs", "FMUs", stages):
         build_fmus(out / "controllers", out / "fmus", kind=kind)
+        fine_fmus = _fine_step_fmus(out, kind, Path(scratch.name)) if fine_native else out / "fmus"
+    native_fine = fine_fmus != out / "fmus"
     runs: dict[tuple[str, str], Run] = {}
     first = [RAMPS[c, d] for d in DIRECTIONS for c in (NOMINAL, HIGH)]
     paths = sorted(
@@ -91,7 +116,7 @@ def run_paper(
     plain = [(sc, c) for sc in scenarios.values() for c in sc.controllers]
     aw = [(sc, c) for sc in anti_windup for c in sc.controllers]
     fine_tasks = [(sc, c) for sc in fine for c in FINE_STEP_CONTROLLERS]
-    done = run_tasks(out / "fmus", plain + aw + fine_tasks, workers)
+    done = run_tasks(out / "fmus", plain + aw + ([] if native_fine else fine_tasks), workers)
     with stage("simulation", "co-simulation of every shipped scenario", stages):
         for run in itertools.islice(done, len(plain)):
             runs[run.scenario.name, run.controller] = run
@@ -101,6 +126,9 @@ def run_paper(
         write_runs(list(runs.values()), out / "runs")
     with stage("fine", f"paper runs again at a {FINE_STEP_S} s step", stages):
         fine_runs = list(done)
+        if native_fine:
+            fine_runs = list(run_tasks(fine_fmus, fine_tasks, workers))
+    scratch.cleanup()
     with stage("report", "figures and report", stages):
         for direction in DIRECTIONS:
             for signal in SIGNALS:

@@ -355,7 +355,8 @@ def write_report(
             "## Sensitivity to the communication step",
             "",
             "The paper runs again with a smaller step (controller sampling): differences here are "
-            "the sampling effect, not the design.",
+            "the sampling effect, not the design. The smaller step's runs use the "
+            f"{fmu_kind(fine_runs)} FMUs (both kinds agree to round-off).",
             "",
             *metrics_table([r for pair in zip(coarse, fine_runs, strict=True) for r in pair]),
             "",
