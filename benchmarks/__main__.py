@@ -105,7 +105,9 @@ def main(argv: list[str] | None = None) -> int:
 
             print("== targets: design, paper job, native simulate vs their baselines …", flush=True)
             res["targets"] = targets.run(
-                data.controllers if data else args.controllers, args.repeats or 3, args.quick
+                data.controllers if data else args.controllers,
+                args.repeats or 3,
+                args.paper_repeats,
             )
         if "synthesis" in areas:
             from benchmarks import synthesis

@@ -258,8 +258,9 @@ def _scenario_toml(stop_s: float) -> str:
     return text
 
 
-def run(controllers: Path | None, repeats: int, quick: bool) -> dict[str, Any]:
-    """Every target; `controllers`: the design's controller JSON files for the native FMUs."""
+def run(controllers: Path | None, repeats: int, paper_repeats: int) -> dict[str, Any]:
+    """Every target (the paper job `paper_repeats` times per kind, the others `repeats` times);
+    `controllers`: the design's controller JSON files for the native FMUs (None: designed)."""
     from maglev_lpv.fmu_src.build import build_fmus
 
     out: dict[str, Any] = {}
@@ -267,7 +268,7 @@ def run(controllers: Path | None, repeats: int, quick: bool) -> dict[str, Any]:
     out["design"] = design(repeats)
     for kind in ("native", "pythonfmu"):
         print(f"  maglev-lpv paper ({kind}) vs one-process baseline …", flush=True)
-        out[f"paper_{kind}"] = paper(kind, 1 if quick else repeats)
+        out[f"paper_{kind}"] = paper(kind, paper_repeats)
     with tempfile.TemporaryDirectory(prefix="maglev_bench_native_") as tmp:
         if controllers is None:
             from maglev_lpv.design.pipeline import run_design

@@ -169,9 +169,12 @@ def _worker_start(fmus: Path) -> None:
     _worker_sim = CoSimulation(fmus)
 
 
-def _worker_run(scenario: Scenario, controller: str) -> Run:
+def _worker_run(scenario: Scenario, controller: str, csv_dir: Path | None) -> Run:
     assert _worker_sim is not None, "run_tasks worker without FMUs"
-    return simulate_one(scenario, _worker_sim, controller)
+    run = simulate_one(scenario, _worker_sim, controller)
+    if csv_dir is not None:
+        run.trajectory.write_csv(csv_dir / run.csv)
+    return run
 
 
 def default_workers() -> int:
@@ -180,14 +183,19 @@ def default_workers() -> int:
 
 
 def run_tasks(
-    fmus: Path, tasks: Sequence[tuple[Scenario, str]], workers: int | None = None
+    fmus: Path,
+    tasks: Sequence[tuple[Scenario, str]],
+    workers: int | None = None,
+    csv_dir: Path | None = None,
 ) -> Iterator[Run]:
     """The runs of `tasks` ((scenario, controller) pairs), in task order, with the FMUs in
     folder `fmus`: on `workers` forked worker processes (default: default_workers()) each with
     its own FMU instances, or in this process when workers is 1, fork is not available or
     another thread runs (forking a threaded process may deadlock the child). Every run is
     independent (its FMUs are initialized from the scenario), so the results are the same
-    either way. The log record of each run is written here, in task order.
+    either way. The log record of each run is written here, in task order. csv_dir: each
+    run's CSV is written there (Run.csv) where the run is made (write_runs(..., csv=False)
+    then writes only metrics.json).
     """
     workers = default_workers() if workers is None else workers
     if not (isinstance(workers, int) and workers >= 1):
@@ -201,14 +209,18 @@ def run_tasks(
         log.info("%d runs in this process", len(tasks))
         with CoSimulation(fmus) as sim:
             for scenario, controller in tasks:
-                yield run_one(scenario, sim, controller)
+                run = run_one(scenario, sim, controller)
+                if csv_dir is not None:
+                    run.trajectory.write_csv(Path(csv_dir) / run.csv)
+                yield run
         return
     log.info("%d runs on %d worker processes", len(tasks), workers)
     pool = ProcessPoolExecutor(
         workers, multiprocessing.get_context("fork"), _worker_start, (Path(fmus),)
     )
     try:
-        futures = [pool.submit(_worker_run, s, c) for s, c in tasks]
+        folder = None if csv_dir is None else Path(csv_dir)
+        futures = [pool.submit(_worker_run, s, c, folder) for s, c in tasks]
         for future in futures:
             run = future.result()
             log_run(run)
@@ -253,8 +265,9 @@ def read_metrics(out: Path) -> list[dict]:
     return entries
 
 
-def write_runs(runs: list[Run], out: Path) -> Path:
-    """Write each run's CSV under `out` and merge its entry into out/metrics.json.
+def write_runs(runs: list[Run], out: Path, csv: bool = True) -> Path:
+    """Write each run's CSV under `out` (csv=False: run_tasks wrote them) and merge its entry
+    into out/metrics.json.
 
     Entries of other (scenario, controller) pairs already in metrics.json are kept.
     """
@@ -265,7 +278,8 @@ def write_runs(runs: list[Run], out: Path) -> Path:
     done = {(r.scenario.name, r.controller) for r in runs}
     entries = [e for e in entries if (e.get("scenario"), e.get("controller")) not in done]
     for r in runs:
-        r.trajectory.write_csv(out / r.csv)
+        if csv:
+            r.trajectory.write_csv(out / r.csv)
         entries.append({k: _clean(v) for k, v in r.record().items()})
     path.write_text(json.dumps(entries, indent=1))
     log.info("wrote %d CSV files and %s", len(runs), path)

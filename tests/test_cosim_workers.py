@@ -83,3 +83,18 @@ def test_the_step_sensitivity_runs_use_native_fmus_where_they_build(built, tmp_p
     assert folder == tmp_path / "scratch"
     with CoSimulation(folder) as sim:
         assert sim.kind("lpv") == "native" and sim.kind("hinf_pointing") == "native"
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_csv_files_written_where_the_runs_are_made_are_write_runs_files(built, tmp_path, workers):
+    from maglev_lpv.cosim.run import write_runs
+
+    chosen = tasks()[:3]
+    runs = list(run_tasks(built.folder, chosen, workers, csv_dir=tmp_path / "here"))
+    write_runs(runs, tmp_path / "here", csv=False)
+    write_runs(runs, tmp_path / "there")
+    for r in runs:
+        assert (tmp_path / "here" / r.csv).read_bytes() == (tmp_path / "there" / r.csv).read_bytes()
+    assert (tmp_path / "here" / "metrics.json").read_text() == (
+        tmp_path / "there" / "metrics.json"
+    ).read_text()

@@ -98,7 +98,6 @@ def run_paper(
     with stage("FMUs", "FMUs", stages):
         build_fmus(out / "controllers", out / "fmus", kind=kind)
         fine_fmus = _fine_step_fmus(out, kind, Path(scratch.name)) if fine_native else out / "fmus"
-    native_fine = fine_fmus != out / "fmus"
     runs: dict[tuple[str, str], Run] = {}
     first = [RAMPS[c, d] for d in DIRECTIONS for c in (NOMINAL, HIGH)]
     paths = sorted(
@@ -111,23 +110,22 @@ def run_paper(
         for name in ANTI_WINDUP
     ]
     fine = [dataclasses.replace(scenarios[name], step=FINE_STEP_S) for name in first]
-    # every run of the three stages is queued at once (the workers never wait for a stage to
-    # end); a stage's time is until its last run is in
+    # the runs of the first two stages are queued at once (the workers never wait for a stage
+    # to end); a stage's time is until its last run is in
     plain = [(sc, c) for sc in scenarios.values() for c in sc.controllers]
     aw = [(sc, c) for sc in anti_windup for c in sc.controllers]
     fine_tasks = [(sc, c) for sc in fine for c in FINE_STEP_CONTROLLERS]
-    done = run_tasks(out / "fmus", plain + aw + ([] if native_fine else fine_tasks), workers)
+    # the workers write the CSV files of the plain and anti-windup runs (not the fine ones)
+    done = run_tasks(out / "fmus", plain + aw, workers, csv_dir=out / "runs")
     with stage("simulation", "co-simulation of every shipped scenario", stages):
         for run in itertools.islice(done, len(plain)):
             runs[run.scenario.name, run.controller] = run
     with stage("anti-windup", "the slews again with anti-windup", stages):
-        for run in itertools.islice(done, len(aw)):
+        for run in done:  # the rest (exhausting it ends the worker processes)
             runs[run.scenario.name, run.controller] = run
-        write_runs(list(runs.values()), out / "runs")
+        write_runs(list(runs.values()), out / "runs", csv=False)
     with stage("fine", f"paper runs again at a {FINE_STEP_S} s step", stages):
-        fine_runs = list(done)
-        if native_fine:
-            fine_runs = list(run_tasks(fine_fmus, fine_tasks, workers))
+        fine_runs = list(run_tasks(fine_fmus, fine_tasks, workers))
     scratch.cleanup()
     with stage("report", "figures and report", stages):
         for direction in DIRECTIONS:
