@@ -8,6 +8,13 @@ Run from the repository root (nothing to install beyond the project's dependenci
 
 It designs the controllers once (maglev_lpv.design_controllers into a temporary folder), builds
 the FMUs (maglev_lpv.build_fmus), then measures
+- the targets where users iterate (benchmarks.targets, first in the table), each against its
+  baseline (the code path that runs one step after the other in one process) timed alternately
+  in the same run: `maglev-lpv design` (≤ 5 s, the certificate ≤ 1.05 γ), `maglev-lpv paper`
+  with pythonfmu (≤ 45 s) and native FMUs (≤ 20 s) with identical controllers, metrics and
+  step-sensitivity table, and the native 10 ms LPV ramp through `maglev-lpv simulate` (RTF
+  beyond process start ≥ 2000) with the split of that time; `--paper-repeats` for the paper job
+  (each repeat runs it four times: two kinds, new and baseline);
 - synthesis (benchmarks.synthesis): LTI LMIs vs slycot hinfsyn (time and γ ratios), LPV synthesis
   for 5, 10, 20, 40, 80 grid points and ν = 0.1, 1 °/s, and the split of the paper's design
   (20 points, ν = 0.1 °/s) plus certificate into stages and layers (build, cvxpy
