@@ -57,7 +57,7 @@ def _guarantee(out: Path) -> dict[str, Any]:
     """The LPV certificate and γ of a design folder, and whether bound ≤ 1.05 γ holds."""
     s = json.loads((out / "design" / "summary.json").read_text())
     lpv = s["lpv"]
-    cert = lpv["certificate"]["gamma"]
+    cert = lpv["certificate"]["induced_l2_bound"]
     return {"certificate": cert, "gamma": lpv["gamma"], "met": cert <= 1.05 * lpv["gamma"]}
 
 
