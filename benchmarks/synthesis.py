@@ -245,7 +245,9 @@ def run_design_split(repeats: int) -> dict[str, Any]:
     (Design.times, the LPV steps from LpvDesign.times), Design.write (controllers, summary and
     figures; step "write"), the layer totals, and the ratios of the
     total to Clarabel's own solve time and of cvxpy's canonicalization to it, both measured in
-    the same run (the solver is the floor that no compilation work removes)."""
+    the same run (the solver is the floor that no compilation work removes). It runs with
+    parallel=False: the wrappers see only this process (benchmarks.targets times the forked
+    design)."""
     from maglev_lpv.design.pipeline import run_design
 
     steps: dict[str, Stat] = defaultdict(Stat)
@@ -253,7 +255,7 @@ def run_design_split(repeats: int) -> dict[str, Any]:
     ratios: dict[str, Stat] = defaultdict(Stat)
     for _ in range(max(1, repeats)):
         with Instrument() as ins:
-            dt, d = timed(run_design)
+            dt, d = timed(functools.partial(run_design, parallel=False))
         steps["run_design"].add(dt)
         with tempfile.TemporaryDirectory(prefix="maglev_bench_write_") as tmp:
             steps["write"].add(timed(functools.partial(d.write, Path(tmp)))[0])
