@@ -154,3 +154,31 @@ def test_render_raises_the_error_of_a_job(tmp_path, where):
     jobs[where] = _fail
     with pytest.raises(ValueError, match="job failed"):
         figures.render(jobs)
+
+
+def _without_times(x):
+    """A summary without its wall times (keys ending in _s or named times_s)."""
+    if isinstance(x, dict):
+        return {k: _without_times(v) for k, v in x.items() if not k.endswith("_s")}
+    if isinstance(x, list):
+        return [_without_times(v) for v in x]
+    return x
+
+
+@pytest.mark.slow
+def test_forked_steps_give_the_one_process_design(tmp_path):
+    """run_design with the frozen grid and the dense checks in forked children (parallel, the
+    default) writes the controllers and summary of the one-process run, bit for bit."""
+    settings = dataclasses.replace(PAPER_DESIGN, check_points=40)
+    outs = {}
+    for parallel in (True, False):
+        design = run_design(settings=settings, parallel=parallel)
+        outs[parallel] = tmp_path / str(parallel)
+        for name, table in design.controllers.items():
+            table.write(outs[parallel] / f"{name}.json")
+        outs[parallel, "summary"] = _without_times(design.summary())
+    for name in ("hinf_pointing", "hinf_slewing", "lpv"):
+        assert (outs[True] / f"{name}.json").read_bytes() == (
+            outs[False] / f"{name}.json"
+        ).read_bytes()
+    assert outs[True, "summary"] == outs[False, "summary"]
