@@ -8,11 +8,17 @@ import hashlib
 import json
 import logging
 import math
+import multiprocessing
+import os
+import threading
 import time
 import zipfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from threadpoolctl import threadpool_limits
 
 from maglev_lpv.design.designfile import DESIGN_FILE_NAME
 from maglev_lpv.errors import FmuError, ParameterError
@@ -113,10 +119,10 @@ def summary_line(metrics: dict[str, float | None]) -> str:
     )
 
 
-def run_one(scenario: Scenario, sim: CoSimulation, controller: str) -> Run:
-    """Run `controller` in `scenario` through the FMUs of `sim` and compute its metrics; the
-    plant constants the scenario does not set are those the plant FMU was built with (the
-    design's)."""
+def simulate_one(scenario: Scenario, sim: CoSimulation, controller: str) -> Run:
+    """Run `controller` in `scenario` through the FMUs of `sim` and compute its metrics (no log
+    record: `log_run` writes it where the run is collected); the plant constants the scenario
+    does not set are those the plant FMU was built with (the design's)."""
     scenario = scenario.on_plant(sim.slave(PLANT_FMU).resource_json("parameters.json") or {})
     start = time.perf_counter()
     traj = sim.run(scenario, controller)
@@ -124,20 +130,36 @@ def run_one(scenario: Scenario, sim: CoSimulation, controller: str) -> Run:
     metrics = compute_metrics(
         traj, scenario.reference.start, scenario.reference.final, scenario.plant_model().tau_max
     )
-    log.info(
-        "  [%s] %s: %d steps of %g s in %.1f s; %s",
-        scenario.name,
-        controller,
-        scenario.n_steps,
-        scenario.step,
-        seconds,
-        summary_line(metrics),
-        extra={"run": f"{scenario.name} @ {scenario.step:g} s / {controller}", "seconds": seconds},
-    )
     tables = sim.controller_tables(controller)
     return Run(
         scenario, controller, traj, metrics, seconds, tables, provenance(scenario, sim, controller)
     )
+
+
+def log_run(run: Run) -> None:
+    """The log record of a finished run (its `run` and `seconds` extras are what the benchmarks
+    collect)."""
+    scenario = run.scenario
+    log.info(
+        "  [%s] %s: %d steps of %g s in %.1f s; %s",
+        scenario.name,
+        run.controller,
+        scenario.n_steps,
+        scenario.step,
+        run.seconds,
+        summary_line(run.metrics),
+        extra={
+            "run": f"{scenario.name} @ {scenario.step:g} s / {run.controller}",
+            "seconds": run.seconds,
+        },
+    )
+
+
+def run_one(scenario: Scenario, sim: CoSimulation, controller: str) -> Run:
+    """Run `controller` in `scenario` through the FMUs of `sim` and compute its metrics."""
+    run = simulate_one(scenario, sim, controller)
+    log_run(run)
+    return run
 
 
 def run_scenario(
@@ -146,6 +168,77 @@ def run_scenario(
     """Run `controllers` (default: the scenario's) through the FMUs of `sim`."""
     chosen = scenario.controllers if controllers is None else tuple(controllers)
     return [run_one(scenario, sim, c) for c in chosen]
+
+
+_worker_sim: CoSimulation | None = None  # the FMUs of a run_tasks worker process
+
+
+def _worker_start(fmus: Path) -> None:
+    """Initializer of a run_tasks worker: one BLAS thread (the workers fill the cores; OpenBLAS's
+    own threads would oversubscribe them) and the worker's own instances of the FMUs."""
+    global _worker_sim
+    threadpool_limits(1)
+    _worker_sim = CoSimulation(fmus)
+
+
+def _worker_run(scenario: Scenario, controller: str, csv_dir: Path | None) -> Run:
+    assert _worker_sim is not None, "run_tasks worker without FMUs"
+    run = simulate_one(scenario, _worker_sim, controller)
+    if csv_dir is not None:
+        run.trajectory.write_csv(csv_dir / run.csv)
+    return run
+
+
+def default_workers() -> int:
+    """Worker processes of run_tasks: one per core."""
+    return os.cpu_count() or 1
+
+
+def run_tasks(
+    fmus: Path,
+    tasks: Sequence[tuple[Scenario, str]],
+    workers: int | None = None,
+    csv_dir: Path | None = None,
+) -> Iterator[Run]:
+    """The runs of `tasks` ((scenario, controller) pairs), in task order, with the FMUs in
+    folder `fmus`: on `workers` forked worker processes (default: default_workers()) each with
+    its own FMU instances, or in this process when workers is 1, fork is not available or
+    another thread runs (forking a threaded process may deadlock the child). Every run is
+    independent (its FMUs are initialized from the scenario), so the results are the same
+    either way. The log record of each run is written here, in task order. csv_dir: each
+    run's CSV is written there (Run.csv) where the run is made (write_runs(..., csv=False)
+    then writes only metrics.json).
+    """
+    workers = default_workers() if workers is None else workers
+    if not (isinstance(workers, int) and workers >= 1):
+        raise ParameterError(f"workers = {workers!r} is invalid: allowed an integer >= 1")
+    workers = min(workers, len(tasks))
+    if (
+        workers <= 1
+        or "fork" not in multiprocessing.get_all_start_methods()
+        or threading.active_count() > 1
+    ):
+        log.info("%d runs in this process", len(tasks))
+        with CoSimulation(fmus) as sim:
+            for scenario, controller in tasks:
+                run = run_one(scenario, sim, controller)
+                if csv_dir is not None:
+                    run.trajectory.write_csv(Path(csv_dir) / run.csv)
+                yield run
+        return
+    log.info("%d runs on %d worker processes", len(tasks), workers)
+    pool = ProcessPoolExecutor(
+        workers, multiprocessing.get_context("fork"), _worker_start, (Path(fmus),)
+    )
+    try:
+        folder = None if csv_dir is None else Path(csv_dir)
+        futures = [pool.submit(_worker_run, s, c, folder) for s, c in tasks]
+        for future in futures:
+            run = future.result()
+            log_run(run)
+            yield run
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _clean(value: object) -> object:
@@ -184,8 +277,9 @@ def read_metrics(out: Path) -> list[dict]:
     return entries
 
 
-def write_runs(runs: list[Run], out: Path) -> Path:
-    """Write each run's CSV under `out` and merge its entry into out/metrics.json.
+def write_runs(runs: list[Run], out: Path, csv: bool = True) -> Path:
+    """Write each run's CSV under `out` (csv=False: run_tasks wrote them) and merge its entry
+    into out/metrics.json.
 
     Entries of other (scenario, controller) pairs already in metrics.json are kept.
     """
@@ -196,7 +290,8 @@ def write_runs(runs: list[Run], out: Path) -> Path:
     done = {(r.scenario.name, r.controller) for r in runs}
     entries = [e for e in entries if (e.get("scenario"), e.get("controller")) not in done]
     for r in runs:
-        r.trajectory.write_csv(out / r.csv)
+        if csv:
+            r.trajectory.write_csv(out / r.csv)
         entries.append({k: _clean(v) for k, v in r.record().items()})
     path.write_text(json.dumps(entries, indent=1))
     log.info("wrote %d CSV files and %s", len(runs), path)

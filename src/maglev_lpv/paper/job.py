@@ -4,17 +4,21 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 import logging
+import platform
+import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from maglev_lpv.cosim.master import CoSimulation
-from maglev_lpv.cosim.run import Run, run_scenario, write_runs
+from maglev_lpv.cosim.run import Run, run_tasks, write_runs
 from maglev_lpv.cosim.scenario import load_scenario, shipped_scenarios
 from maglev_lpv.design.spec import DesignSpec, load_design
+from maglev_lpv.fmu_src.native.compiler import toolchain
 
 from ..api import build_fmus, design_controllers
 from .figures import SIGNALS, anti_windup_figure, fig6
@@ -25,6 +29,10 @@ log = logging.getLogger(__name__)
 
 FINE_STEP_S = 0.02  # communication step of the step-sensitivity runs [s]
 FINE_STEP_CONTROLLERS = ("lpv", "hinf_pointing")
+FINE_STEP_PLATFORM = "linux64"
+"""The step-sensitivity runs use native FMUs of this platform when it is the host's and it can
+be built, else the job's own: both kinds agree to round-off (2.1e-8 rad with the paper's design)
+and the native ones step 20-30× faster, where these 5× finer runs were a third of the job."""
 ANTI_WINDUP = (
     *RAMPS.values(),
     "step_slew",
@@ -36,6 +44,16 @@ ANTI_WINDUP = (
 AW_SUFFIX = "_aw"
 AW_STEP = "step_slew_opposing"  # the 180° step whose settling the report checks
 AW_FIGURE = ("step_slew_opposing", "small_slew_10deg_opposing", RAMPS[HIGH, OPPOSING])
+
+
+def _fine_step_fmus(out: Path, kind: str, scratch: Path) -> Path:
+    """The FMU folder of the step-sensitivity runs (FINE_STEP_PLATFORM): out/fmus if they are
+    native already or the host's native FMUs cannot be built, else native ones in `scratch`."""
+    host = sys.platform.startswith("linux") and platform.machine() == "x86_64"
+    if kind == "native" or not host or not toolchain(FINE_STEP_PLATFORM).available:
+        return out / "fmus"
+    build_fmus(out / "controllers", scratch, kind="native", platforms=[FINE_STEP_PLATFORM])
+    return scratch
 
 
 @contextmanager
@@ -56,6 +74,8 @@ def run_paper(
     label: str | None = None,
     kind: str = "pythonfmu",
     design: str | Path | DesignSpec | None = None,
+    workers: int | None = None,
+    fine_native: bool = True,
 ) -> Path:
     """The paper job: the paper's design, FMUs, every shipped scenario, figures, report.md.
 
@@ -64,7 +84,10 @@ def run_paper(
     report names it (default `out`; the command line writes into a temporary folder that becomes
     --out); kind: the FMUs to build and run (interface.FMU_KINDS), named in the report; design:
     the design file to design and evaluate (default the shipped paper.toml), checked before
-    anything runs, named in the report.
+    anything runs, named in the report; workers: processes that run the simulations
+    (cosim.run.run_tasks; default one per core, 1: all in this process, as before; the results
+    are the same); fine_native: the step-sensitivity runs on native FMUs where they can be
+    built (FINE_STEP_PLATFORM), False: on the job's own FMUs.
     """
     out = Path(out)
     spec = load_design(design)
@@ -76,8 +99,11 @@ def run_paper(
     with stage("design", f"design (ν = {s.nu_deg_s:g} deg/s, {s.grid_points} grid points)", stages):
         d = make_design()
         d.write(out)
+    # native FMUs for the step-sensitivity runs (removed after them, or at exit on an error)
+    scratch = tempfile.TemporaryDirectory(prefix="maglev_paper_fine_")
     with stage("FMUs", "FMUs", stages):
         build_fmus(out / "controllers", out / "fmus", kind=kind)
+        fine_fmus = _fine_step_fmus(out, kind, Path(scratch.name)) if fine_native else out / "fmus"
     runs: dict[tuple[str, str], Run] = {}
     first = [RAMPS[c, d] for d in DIRECTIONS for c in (NOMINAL, HIGH)]
     paths = sorted(
@@ -85,24 +111,28 @@ def run_paper(
         key=lambda p: (first.index(p.stem) if p.stem in first else len(first), p.stem),
     )
     scenarios = {p.stem: load_scenario(p) for p in paths}
-    fine_runs: list[Run] = []
-    with CoSimulation(out / "fmus") as sim:
-        with stage("simulation", "co-simulation of every shipped scenario", stages):
-            for scenario in scenarios.values():
-                for run in run_scenario(scenario, sim):
-                    runs[scenario.name, run.controller] = run
-        with stage("anti-windup", "the slews again with anti-windup", stages):
-            for name in ANTI_WINDUP:
-                scenario = dataclasses.replace(
-                    scenarios[name].with_overrides(anti_windup=True), name=name + AW_SUFFIX
-                )
-                for run in run_scenario(scenario, sim):
-                    runs[scenario.name, run.controller] = run
-            write_runs(list(runs.values()), out / "runs")
-        with stage("fine", f"paper runs again at a {FINE_STEP_S} s step", stages):
-            for name in first:
-                scenario = dataclasses.replace(scenarios[name], step=FINE_STEP_S)
-                fine_runs += run_scenario(scenario, sim, FINE_STEP_CONTROLLERS)
+    anti_windup = [
+        dataclasses.replace(scenarios[name].with_overrides(anti_windup=True), name=name + AW_SUFFIX)
+        for name in ANTI_WINDUP
+    ]
+    fine = [dataclasses.replace(scenarios[name], step=FINE_STEP_S) for name in first]
+    # the runs of the first two stages are queued at once (the workers never wait for a stage
+    # to end); a stage's time is until its last run is in
+    plain = [(sc, c) for sc in scenarios.values() for c in sc.controllers]
+    aw = [(sc, c) for sc in anti_windup for c in sc.controllers]
+    fine_tasks = [(sc, c) for sc in fine for c in FINE_STEP_CONTROLLERS]
+    # the workers write the CSV files of the plain and anti-windup runs (not the fine ones)
+    done = run_tasks(out / "fmus", plain + aw, workers, csv_dir=out / "runs")
+    with stage("simulation", "co-simulation of every shipped scenario", stages):
+        for run in itertools.islice(done, len(plain)):
+            runs[run.scenario.name, run.controller] = run
+    with stage("anti-windup", "the slews again with anti-windup", stages):
+        for run in done:  # the rest (exhausting it ends the worker processes)
+            runs[run.scenario.name, run.controller] = run
+        write_runs(list(runs.values()), out / "runs", csv=False)
+    with stage("fine", f"paper runs again at a {FINE_STEP_S} s step", stages):
+        fine_runs = list(run_tasks(fine_fmus, fine_tasks, workers))
+    scratch.cleanup()
     with stage("report", "figures and report", stages):
         for direction in DIRECTIONS:
             for signal in SIGNALS:

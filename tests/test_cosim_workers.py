@@ -1,0 +1,100 @@
+"""run_tasks: the runs of a task list on worker processes are the runs of the same tasks in one
+process, in task order, each logged once by the caller's process."""
+
+import dataclasses
+import logging
+
+import numpy as np
+import pytest
+
+from maglev_lpv.cosim.run import run_tasks
+from maglev_lpv.cosim.scenario import parse_scenario
+from maglev_lpv.errors import ParameterError
+
+
+def ramp(stop: float, disturbance_scale: float = 1.0):
+    return parse_scenario(
+        {
+            "controllers": ["lpv", "switching", "hinf_pointing"],
+            "stop_time_s": stop,
+            "step_s": 0.1,
+            "reference": {
+                "profile": "ramp",
+                "start_time_s": 5.0,
+                "rate_deg_s": 1.0,
+                "final_deg": 20,
+            },
+            "plant": {"disturbance_scale": disturbance_scale},
+        },
+        "ramp",
+    )
+
+
+def tasks():
+    a, b = ramp(40.0), ramp(25.0, 1.6)
+    b = dataclasses.replace(b, name="ramp_high")
+    return [(a, "lpv"), (b, "switching"), (a, "hinf_pointing"), (b, "lpv"), (a, "switching")]
+
+
+def test_workers_give_the_runs_of_one_process_in_task_order(built, caplog):
+    folder = built.folder
+    with caplog.at_level(logging.INFO, logger="maglev_lpv"):
+        one = list(run_tasks(folder, tasks(), workers=1))
+        two = list(run_tasks(folder, tasks(), workers=2))
+    assert "5 runs on 2 worker processes" in caplog.text
+    assert [(r.scenario.name, r.controller) for r in two] == [(s.name, c) for s, c in tasks()]
+    for a, b in zip(one, two, strict=True):
+        np.testing.assert_array_equal(a.trajectory.as_array(), b.trajectory.as_array())
+        assert a.metrics == b.metrics and a.tables == b.tables
+    records = [r for r in caplog.records if getattr(r, "run", None)]
+    assert len(records) == 10  # each run logged once, by this process
+    assert (
+        records[5].run == "ramp @ 0.1 s / lpv" and records[6].run == "ramp_high @ 0.1 s / switching"
+    )
+
+
+def test_a_failing_run_in_a_worker_is_raised_here(built):
+    bad = dataclasses.replace(ramp(10.0), controller_parameters={"lpv": {"no_such": 1.0}})
+    with pytest.raises(Exception, match="no_such"):
+        list(run_tasks(built.folder, [(ramp(10.0), "lpv"), (bad, "lpv")], workers=2))
+
+
+@pytest.mark.parametrize("workers", [0, -1, 1.5, "2"])
+def test_bad_worker_count_is_refused(built, workers):
+    with pytest.raises(ParameterError, match="workers"):
+        list(run_tasks(built.folder, tasks(), workers=workers))
+
+
+def test_the_step_sensitivity_runs_use_native_fmus_where_they_build(built, tmp_path):
+    """run_paper's fine runs: native FMUs of the host built beside the job's pythonfmu ones
+    (their runs agree to round-off: test_native_agreement); a native job keeps its own."""
+    import shutil
+
+    from maglev_lpv.cosim.master import CoSimulation
+    from maglev_lpv.fmu_src.native.compiler import toolchain
+    from maglev_lpv.paper.job import FINE_STEP_PLATFORM, _fine_step_fmus
+
+    out = tmp_path / "out"
+    shutil.copytree(built.controllers, out / "controllers")
+    assert _fine_step_fmus(out, "native", tmp_path / "scratch") == out / "fmus"
+    if not toolchain(FINE_STEP_PLATFORM).available:
+        pytest.skip(f"no toolchain for {FINE_STEP_PLATFORM}")
+    folder = _fine_step_fmus(out, "pythonfmu", tmp_path / "scratch")
+    assert folder == tmp_path / "scratch"
+    with CoSimulation(folder) as sim:
+        assert sim.kind("lpv") == "native" and sim.kind("hinf_pointing") == "native"
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_csv_files_written_where_the_runs_are_made_are_write_runs_files(built, tmp_path, workers):
+    from maglev_lpv.cosim.run import write_runs
+
+    chosen = tasks()[:3]
+    runs = list(run_tasks(built.folder, chosen, workers, csv_dir=tmp_path / "here"))
+    write_runs(runs, tmp_path / "here", csv=False)
+    write_runs(runs, tmp_path / "there")
+    for r in runs:
+        assert (tmp_path / "here" / r.csv).read_bytes() == (tmp_path / "there" / r.csv).read_bytes()
+    assert (tmp_path / "here" / "metrics.json").read_text() == (
+        tmp_path / "there" / "metrics.json"
+    ).read_text()
