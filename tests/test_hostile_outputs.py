@@ -49,18 +49,23 @@ def finish(proc: subprocess.Popen) -> str:
     return out
 
 
-@pytest.mark.parametrize("outer_first", [True, False], ids=["folder-first", "inner-first"])
-def test_an_output_inside_another_running_output_is_not_lost(tmp_path, outer_first):
+@pytest.mark.parametrize(
+    ("outer_first", "holds"),
+    [(True, (1.5, 0.0)), (False, (1.0, 2.0))],
+    ids=["folder-first", "inner-first"],
+)
+def test_an_output_inside_another_running_output_is_not_lost(tmp_path, outer_first, holds):
     """`design --out D` and `build-fmus --out D/fmus` at once: before, the design's copy of D
-    (taken at its start) was swapped in over the new D/fmus; now the second waits."""
+    (taken at its start) was swapped in over the new D/fmus, whichever started first; now the
+    second waits for the first."""
     for i in range(REPEATS):
         d = tmp_path / f"d{i}"
         (d / "fmus").mkdir(parents=True)
         (d / "fmus" / "fmu").write_text("old")
         first, second = (d, d / "fmus") if outer_first else (d / "fmus", d)
-        a = writer(first, "fmu" if first.name == "fmus" else "design", "new", 1.5)
+        a = writer(first, "fmu" if first.name == "fmus" else "design", "new", holds[0])
         assert a.stdout.readline() == "writing\n", a.stderr.read()
-        b = writer(second, "fmu" if second.name == "fmus" else "design", "new", 0.0)
+        b = writer(second, "fmu" if second.name == "fmus" else "design", "new", holds[1])
         finish(a), finish(b)
         assert (d / "fmus" / "fmu").read_text() == "new", i
         assert (d / "design").read_text() == "new", i
