@@ -83,12 +83,17 @@ def test_outputs_side_by_side_in_one_folder_do_not_wait(tmp_path):
 SWAP = r"""
 import os, signal, sys
 from pathlib import Path
-from maglev_lpv.cli import _terminated
 from maglev_lpv.outputs import output_folder
 
 out, signum = Path(sys.argv[1]), int(sys.argv[2])
 replace = os.replace
-signal.signal(signal.SIGTERM, _terminated)  # as the command line has it
+
+
+def terminated(signum, frame):  # as the command line has it
+    raise KeyboardInterrupt
+
+
+signal.signal(signal.SIGTERM, terminated)
 
 
 def replace_then_signal(src, dst):

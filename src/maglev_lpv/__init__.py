@@ -19,6 +19,9 @@ Subpackages: ``maglev_lpv.design`` (plant, weights, H∞ and LPV synthesis, anal
 
 from __future__ import annotations
 
+from . import startup  # noqa: F401, I001 (first: the program's signal handlers, see startup)
+
+# isort: split
 from maglev_lpv.design.settings import PAPER_DESIGN, DesignSettings
 
 from .api import build_fmus, campaigns, design_controllers, run_campaign, scenarios, simulate

@@ -7,8 +7,12 @@ design → controllers/*.json → build-fmus → fmus/*.fmu → simulate → run
 from __future__ import annotations
 
 import argparse
+import atexit
+import contextlib
+import errno
 import logging
 import math
+import os
 import shutil
 import signal
 import sys
@@ -240,39 +244,152 @@ def configure_logging(quiet: bool = False, verbose: bool = False) -> logging.Han
     return handler
 
 
-def _terminated(signum: int, frame: object) -> None:
-    """SIGTERM handler of main: stop like Ctrl-C (the master defers it while FMUs run)."""
-    raise Interrupted(signum, "terminated")
+def _importing(frame: object) -> bool:
+    """Whether the Python stack from `frame` outwards runs an import."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+class _Stop:
+    """What the program's signal handlers do: raise while the command works (the command stops
+    and cleans up), print one line and exit at once after it (nothing left to clean up).
+
+    A signal during an import is deferred until the import is done (an exception raised inside
+    one, numpy's for instance, became an ImportError traceback): SIGALRM delivers it again
+    every DEFER_S seconds."""
+
+    command = "maglev-lpv"
+    working = True
+    deferred: int | None = None
+    DEFER_S = 0.05
+
+    @classmethod
+    def handler(cls, signum: int, frame: object) -> None:
+        if not cls.working:
+            cls.exit(signum, "after its work was done (the output is complete)")
+        if _importing(frame):
+            cls.deferred = signum
+            signal.setitimer(signal.ITIMER_REAL, cls.DEFER_S)
+            return
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        raise Interrupted(signum, "terminated")
+
+    @classmethod
+    def again(cls, signum: int, frame: object) -> None:
+        """SIGALRM: deliver the deferred signal again."""
+        deferred, cls.deferred = cls.deferred, None
+        if deferred is not None:
+            signal.raise_signal(deferred)
+
+    @classmethod
+    def exit(cls, signum: int, when: str) -> None:
+        """One line on stderr and exit 128 + signum now (no interpreter teardown to break)."""
+        name = signal.Signals(signum).name
+        with contextlib.suppress(OSError, ValueError):
+            sys.stdout.flush()
+            print(f"{cls.command}: stopped by {name} {when}", file=sys.stderr, flush=True)
+        os._exit(128 + signum)
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def hold_signals() -> None:
+    """Install the program's SIGINT/SIGTERM handlers (see _Stop): for the process, until it
+    exits."""
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, _Stop.handler)
+    signal.signal(signal.SIGALRM, _Stop.again)
+
+
+def _os_failure(exc: BaseException) -> str | None:
+    """ "no space left on device" and its kind (the disk or the quota is full, the file system
+    is read-only) for an OSError or shutil.Error of writing; None for any other exception."""
+    if isinstance(exc, shutil.Error):  # copytree: a list of (source, destination, reason)
+        reasons = [e[2] for e in exc.args[0] if isinstance(e, tuple)] if exc.args else []
+        return next((r.split("] ", 1)[-1] for r in reasons if "[Errno" in str(r)), None)
+    if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EROFS):
+        return os.strerror(exc.errno)
+    return None
+
+
+def _ignore_from_here() -> None:
+    """The program's last atexit hook: SIGINT/SIGTERM ignored for the interpreter's teardown
+    (it resets a Python handler to the default, and a signal then killed the process; an
+    ignored one it leaves alone). Until here _Stop.handler reports a signal with one line."""
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, signal.SIG_IGN)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `maglev-lpv` console script.
 
-    Bad input and failed solves end with their message on stderr and exit code 2, not a traceback.
-    Ctrl-C (SIGINT) and SIGTERM end with a one-line message and exit code 130 / 143 (128 +
-    signal), after the FMU instances are freed.
+    Bad input and failed solves end with their message on stderr and exit code 2, not a traceback;
+    a full disk (or quota, or a read-only file system) with one line naming the output and exit
+    code 1, the previous output intact. Ctrl-C (SIGINT) and SIGTERM end with a one-line message
+    and exit code 130 / 143 (128 + signal), after the FMU instances are freed. As the program
+    (`argv` None) the signal handlers hold until the process exits: a signal after the work
+    ends it at once with that line; called from Python (`argv` given) they are restored.
     """
-    args = build_parser().parse_args(argv)
-    level = log.level
-    handler = configure_logging(args.quiet, args.verbose)
+    program = argv is None
     main_thread = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _terminated) if main_thread else None
+    held = (*STOP_SIGNALS, signal.SIGALRM)
+    previous = {s: signal.getsignal(s) for s in held} if main_thread else {}
+    if main_thread:
+        _Stop.working = True
+        hold_signals()
+        if program:  # runs after the atexit hooks of what the command imported (LIFO)
+            atexit.register(_ignore_from_here)
     try:
-        return int(args.func(args))
-    except KeyboardInterrupt as exc:
+        args = build_parser().parse_args(argv)
+        _Stop.command = f"maglev-lpv {args.command}"
+        level = log.level
+        handler = configure_logging(args.quiet, args.verbose)
+        try:
+            rc = int(args.func(args))
+            _Stop.working = False
+            return rc
+        except KeyboardInterrupt as exc:
+            _Stop.working = False
+            signum = getattr(exc, "signum", None) or signal.SIGINT
+            detail = f": {exc}" if str(exc) else ""
+            name = signal.Signals(signum).name
+            print(f"maglev-lpv {args.command}: stopped by {name}{detail}", file=sys.stderr)
+            return 128 + signum
+        except (MaglevError, FileNotFoundError) as exc:
+            _Stop.working = False
+            print(f"maglev-lpv {args.command}: {type(exc).__name__}: {exc}", file=sys.stderr)
+            return 2
+        except (OSError, shutil.Error) as exc:
+            _Stop.working = False
+            reason = _os_failure(exc)
+            if reason is None:
+                raise
+            out = getattr(args, "out", None)
+            where = f" while writing {out}" if out else ""
+            print(
+                f"maglev-lpv {args.command}: {reason.lower()}{where} (the previous output is "
+                "unchanged): free space and run it again",
+                file=sys.stderr,
+            )
+            return 1
+        finally:
+            _Stop.working = False
+            log.removeHandler(handler)
+            log.setLevel(level)
+    except KeyboardInterrupt as exc:  # before the command started (parsing the arguments)
+        _Stop.working = False
         signum = getattr(exc, "signum", None) or signal.SIGINT
-        detail = f": {exc}" if str(exc) else ""
-        name = signal.Signals(signum).name
-        print(f"maglev-lpv {args.command}: stopped by {name}{detail}", file=sys.stderr)
+        print(f"maglev-lpv: stopped by {signal.Signals(signum).name}", file=sys.stderr)
         return 128 + signum
-    except (MaglevError, FileNotFoundError) as exc:
-        print(f"maglev-lpv {args.command}: {type(exc).__name__}: {exc}", file=sys.stderr)
-        return 2
     finally:
-        if main_thread:
-            signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
-        log.removeHandler(handler)
-        log.setLevel(level)
+        if main_thread and not program:
+            for signum, before in previous.items():
+                signal.signal(signum, signal.SIG_DFL if before is None else before)
 
 
 if __name__ == "__main__":
