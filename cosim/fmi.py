@@ -16,10 +16,13 @@ from __future__ import annotations
 import ctypes
 import json
 import shutil
+import stat
+import zipfile
 from collections import deque
 from collections.abc import Sequence
 from functools import partial
-from pathlib import Path
+from pathlib import Path, PureWindowsPath
+from xml.etree import ElementTree
 
 from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi1 import FMICallException
@@ -35,11 +38,66 @@ from fmpy.fmi2 import (
 )
 
 from maglev_lpv.errors import FmuError
+from maglev_lpv.fields import is_finite_number, shown
 
 FMI2_WARNING = 1
 """Lowest status of an FMU log message the master keeps (fmi2Warning; fmi2OK messages dropped)."""
+FMI2_INTEGER = (-(2**31), 2**31 - 1)
+"""The range of an fmi2Integer (a C int): a larger value wrapped around in the FMU."""
 KEPT_MESSAGES = 20
 """Log messages kept per instance of the master (the newest): what a failure report quotes."""
+
+
+MAX_UNPACKED_BYTES = 2**30
+"""Largest uncompressed size of an FMU archive accepted (1 GiB: ours are about 1 MB)."""
+MAX_DESCRIPTION_BYTES = 2**24
+"""Largest modelDescription.xml read (16 MiB)."""
+
+
+def _refuse(path: Path, why: str) -> FmuError:
+    return FmuError(f"{path}: not a usable FMU ({why}): rebuild it with `maglev-lpv build-fmus`")
+
+
+def check_archive(path: Path) -> None:
+    """FmuError (one line naming `path`) unless the FMU archive is safe to unpack and read:
+    a zip whose entries are relative paths inside it (no absolute path, no '..', no symlink),
+    at most MAX_UNPACKED_BYTES unpacked, with a modelDescription.xml without a DOCTYPE (no
+    entities: XXE, billion laughs), and, for a pythonfmu FMU (needsExecutionTool), its
+    resources/slavemodule.txt (without it pythonfmu's wrapper crashed the host process)."""
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as zf:
+            entries = zf.infolist()
+            for e in entries:
+                name = e.filename.replace("\\", "/")
+                if name.startswith("/") or PureWindowsPath(name).drive:
+                    raise _refuse(path, f"entry {name!r} is an absolute path")
+                if ".." in name.split("/"):
+                    raise _refuse(path, f"entry {name!r} leads out of the archive ('..')")
+                if stat.S_ISLNK(e.external_attr >> 16):
+                    raise _refuse(path, f"entry {name!r} is a symbolic link")
+            unpacked = sum(e.file_size for e in entries)
+            if unpacked > MAX_UNPACKED_BYTES:
+                raise _refuse(path, f"{unpacked / 2**30:.1f} GiB unpacked, allowed at most 1 GiB")
+            names = {e.filename for e in entries}
+            if "modelDescription.xml" not in names:
+                raise _refuse(path, "no modelDescription.xml")
+            info = zf.getinfo("modelDescription.xml")
+            if info.file_size > MAX_DESCRIPTION_BYTES:
+                raise _refuse(path, "modelDescription.xml larger than 16 MiB")
+            xml = zf.read(info)
+    except (zipfile.BadZipFile, OSError, EOFError) as e:  # EOFError: a truncated member
+        raise _refuse(path, f"not a readable zip archive: {e}") from None
+    if b"<!DOCTYPE" in xml or b"<!ENTITY" in xml:
+        raise _refuse(path, "its modelDescription.xml declares a DOCTYPE or entities")
+    try:
+        root = ElementTree.fromstring(xml)
+    except ElementTree.ParseError as e:
+        raise _refuse(path, f"modelDescription.xml is not XML: {e}") from None
+    cs = root.find("CoSimulation")
+    if cs is not None and cs.get("needsExecutionTool") == "true":
+        if "resources/slavemodule.txt" not in names:
+            raise _refuse(path, "a pythonfmu FMU without its resources/ (slavemodule.txt)")
 
 
 def parameter_starts(path: Path) -> dict[str, float | bool]:
@@ -73,11 +131,17 @@ def typed_parameter(
         allowed = sorted(n for n, x in variables.items() if x.causality == "parameter")
         raise FmuError(f"parameter {name!r} does not exist in {fmu}: allowed {', '.join(allowed)}")
     kind = v.type
-    number = isinstance(value, int | float) and not isinstance(value, bool)
+    number = is_finite_number(value)
     if kind == "Real" and number:
         return float(value)
-    if kind in ("Integer", "Enumeration") and number and float(value).is_integer():
-        return int(value)
+    integral = isinstance(value, int) or (number and float(value).is_integer())
+    if kind in ("Integer", "Enumeration") and number and integral:
+        if FMI2_INTEGER[0] <= int(value) <= FMI2_INTEGER[1]:
+            return int(value)
+        raise FmuError(
+            f"{fmu}: parameter {name} = {shown(value)} is invalid: allowed an integer in "
+            f"[{FMI2_INTEGER[0]}, {FMI2_INTEGER[1]}] (fmi2Integer, 32 bits)"
+        )
     if kind == "Boolean" and isinstance(value, bool):
         return value
     if kind == "String" and isinstance(value, str):
@@ -89,7 +153,7 @@ def typed_parameter(
         "Boolean": "true or false",
         "String": "a string",
     }[kind]
-    raise FmuError(f"{fmu}: parameter {name} = {value!r} is invalid: allowed {allowed}")
+    raise FmuError(f"{fmu}: parameter {name} = {shown(value)} is invalid: allowed {allowed}")
 
 
 class Instance:

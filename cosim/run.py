@@ -18,6 +18,7 @@ from maglev_lpv.errors import FmuError, ParameterError
 from maglev_lpv.interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
 from maglev_lpv.metadata import environment, package_version
 
+from .fmi import check_archive
 from .master import CoSimulation
 from .metrics import compute_metrics
 from .scenario import Scenario
@@ -141,7 +142,8 @@ def _clean(value: object) -> object:
 
 
 def check_fmus(folder: Path, controllers: Iterable[str]) -> None:
-    """FmuError unless the FMUs the controllers' loops need are in `folder` as zip archives."""
+    """FmuError unless the FMUs the controllers' loops need are in `folder` as zip archives
+    that are safe to load (fmi.check_archive), before any of them is loaded."""
     models = {REFERENCE_FMU, PLANT_FMU, *(CONTROLLER_FMUS[c] for c in controllers)}
     for model in sorted(models):
         path = Path(folder) / f"{model}.fmu"
@@ -151,6 +153,7 @@ def check_fmus(folder: Path, controllers: Iterable[str]) -> None:
             raise FmuError(
                 f"{path}: not an FMU (not a zip archive): rebuild it with `maglev-lpv build-fmus`"
             )
+        check_archive(path)
 
 
 def read_metrics(out: Path) -> list[dict]:

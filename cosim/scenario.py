@@ -351,7 +351,7 @@ def parse_scenario(d: dict, name: str, source: str = "<scenario>") -> Scenario:
         sensor=sensor,
         controller_parameters=params,
         anti_windup=f.boolean("anti_windup", d.get("anti_windup", DEFAULTS.anti_windup)),
-        description=str(d.get("description", "")),
+        description=f.string("description", d.get("description", "")),
     )
     try:
         scenario.plant_model()

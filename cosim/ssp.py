@@ -29,6 +29,7 @@ from fmpy import read_model_description
 from maglev_lpv.errors import FmuError, ParameterError
 from maglev_lpv.interface import CONTROLLER_FMUS
 
+from .fmi import check_archive
 from .scenario import Scenario
 from .topology import CONNECTIONS, PLANT, SIGNALS, component_models, scenario_parameters
 from .trajectory import Trajectory
@@ -126,6 +127,7 @@ def export_ssp(scenario: Scenario, fmus: Path, out: Path, controller: str | None
     for path in paths.values():
         if not path.is_file():
             raise FmuError(f"FMU not found: {path} (run `maglev-lpv build-fmus`)")
+        check_archive(path)  # what the SSP packs must be safe for its importers to unpack
     descriptions = {c: read_model_description(str(p)) for c, p in paths.items()}
     variables = {c: {v.name: v for v in md.modelVariables} for c, md in descriptions.items()}
     values = scenario_parameters(scenario, controller)

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from maglev_lpv.errors import ParameterError
+from maglev_lpv.fields import is_finite_number, shown
 
 SCHEMA = "maglev-lpv/controller/1"
 
@@ -105,10 +106,11 @@ class ControllerTable:
 
 
 def _only_numbers(value: object) -> bool:
-    """True if `value` is a number or a (nested) list of numbers (no strings, no booleans)."""
+    """True if `value` is a finite number or a (nested) list of them (no strings, no booleans,
+    no int too big for a float)."""
     if isinstance(value, list):
         return all(_only_numbers(v) for v in value)
-    return isinstance(value, int | float) and not isinstance(value, bool)
+    return is_finite_number(value)
 
 
 def read_controller(path: Path) -> ControllerTable:
@@ -124,19 +126,34 @@ def read_controller(path: Path) -> ControllerTable:
         raise ParameterError(f"{path}: controller file not found") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ParameterError(f"{path}: not a controller file ({exc})") from None
+    except RecursionError:
+        raise ParameterError(f"{path}: not a controller file (nested too deeply)") from None
     if not isinstance(d, dict) or d.get("schema") != SCHEMA:
         got = d.get("schema") if isinstance(d, dict) else type(d).__name__
         raise ParameterError(f"{path}: schema = {got!r} is invalid: allowed {SCHEMA!r}")
     for key in ("name", "gamma", "rho", "A", "B", "C", "D"):
         if key not in d:
             raise ParameterError(f"{path}: {key} is missing")
-    if not isinstance(d["name"], str):
-        raise ParameterError(f"{path}: name = {d['name']!r} is invalid: allowed a string")
+    if d["name"] != path.stem:
+        raise ParameterError(
+            f"{path}: name = {shown(d['name'])} is invalid: allowed {path.stem!r} (the file name "
+            "without .json: the name says which controller it is)"
+        )
     for key in ("gamma", "rho", "A", "B", "C", "D"):
         if not _only_numbers(d[key]):
             raise ParameterError(
-                f"{path}: {key} is invalid: allowed numbers only (no strings, no true/false)"
+                f"{path}: {key} is invalid: allowed finite numbers only (no strings, no "
+                "true/false, no integers too big for a float)"
             )
+    rho = d["rho"]
+    if not (isinstance(rho, list) and rho and all(not isinstance(r, list) for r in rho)):
+        raise ParameterError(
+            f"{path}: rho = {shown(rho)} is invalid: allowed a non-empty list of numbers"
+        )
+    if min(rho) < 0:
+        raise ParameterError(
+            f"{path}: rho = {shown(rho)} is invalid: allowed values ρ = |θ − θ_final| ≥ 0 [rad]"
+        )
     core = {"schema", "name", "gamma", "rho", "A", "B", "C", "D", "units"}
     extra = {k: v for k, v in d.items() if k not in core}
     try:

@@ -6,7 +6,7 @@ The heavy modules (cvxpy, control, fmpy, pythonfmu) are imported when a function
 from __future__ import annotations
 
 import logging
-import math
+import os
 import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -16,6 +16,7 @@ from maglev_lpv.design.settings import PAPER_DESIGN, BasisName, DesignSettings, 
 
 from .errors import FmuError, ParameterError, ScenarioError
 from .extras import require
+from .fields import is_finite_number, shown
 from .interface import CONTROLLER_FMUS, FMU_KINDS
 from .outputs import output_folder
 
@@ -29,6 +30,23 @@ if TYPE_CHECKING:
     from .campaign.job import CampaignResult
 
 log = logging.getLogger(__name__)
+
+PATH = (str, os.PathLike)
+
+
+def _check_type(name: str, value: object, types: tuple[type, ...], allowed: str) -> None:
+    """ParameterError naming the argument and the allowed type unless `value` is one of
+    `types` (a bool is not a number here)."""
+    if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
+        raise ParameterError(f"{name} = {shown(value)} is invalid: allowed {allowed}")
+
+
+def _names(name: str, value: object) -> None:
+    """A list of names, not a single str (a str would be taken letter by letter)."""
+    if isinstance(value, str | bytes) or not isinstance(value, Iterable):
+        raise ParameterError(f"{name} = {shown(value)} is invalid: allowed a list of names")
+    for v in value:
+        _check_type(name, v, (str,), "a list of names (str)")
 
 
 def design_controllers(
@@ -101,11 +119,15 @@ def design_controllers(
     maglev_lpv.errors.ParameterError: grid = 1 is invalid: allowed an integer >= 2
     """
     from maglev_lpv.design.pipeline import run_design
+    from maglev_lpv.design.plant import MagLevPlant
+    from maglev_lpv.design.weights import ScheduledWeights
 
+    _check_type("plant", plant, (MagLevPlant, type(None)), "a MagLevPlant or None")
+    _check_type("weights", weights, (ScheduledWeights, type(None)), "ScheduledWeights or None")
+    _check_type("lpv", lpv, (bool,), "True or False")
     for name, value in (("nu", nu), ("backoff", backoff)):
-        ok = isinstance(value, int | float) and math.isfinite(value)
-        if not ok:
-            raise ParameterError(f"{name} = {value!r} is invalid: allowed a finite number")
+        if not is_finite_number(value):
+            raise ParameterError(f"{name} = {shown(value)} is invalid: allowed a finite number")
     if not (isinstance(grid, int) and grid >= 2):
         raise ParameterError(f"grid = {grid!r} is invalid: allowed an integer >= 2")
     settings = DesignSettings(
@@ -157,6 +179,13 @@ def build_fmus(
     from maglev_lpv.design.pipeline import Design
     from maglev_lpv.fmu_src.build import build_fmus as build
 
+    what = "a Design or a folder path"
+    _check_type("design_or_controllers", design_or_controllers, (Design, *PATH), what)
+    _check_type("out", out, PATH, "a path (str or os.PathLike)")
+    if kind not in FMU_KINDS:
+        raise ParameterError(f"kind = {shown(kind)} is invalid: allowed {', '.join(FMU_KINDS)}")
+    if platforms is not None:
+        _names("platforms", platforms)
     if platforms is not None and kind != "native":
         raise ParameterError(f"platforms are for kind 'native' only, got kind {kind!r}")
     if platforms is not None:
@@ -178,6 +207,7 @@ def build_fmus(
 
 
 def _fmu_folder(fmus: str | Path | Mapping[str, Path]) -> Path:
+    _check_type("fmus", fmus, (*PATH, Mapping), "a folder path or build_fmus' dict")
     if isinstance(fmus, Mapping):
         folders = {Path(p).parent for p in fmus.values()}
         if len(folders) != 1:
@@ -231,9 +261,13 @@ def simulate(
     (200.0, (2001,))
     """
     from maglev_lpv.cosim.master import CoSimulation
-    from maglev_lpv.cosim.run import run_scenario
-    from maglev_lpv.cosim.scenario import resolve_scenario
+    from maglev_lpv.cosim.run import check_fmus, run_scenario
+    from maglev_lpv.cosim.scenario import Scenario, resolve_scenario
 
+    _check_type("scenario", scenario, (Scenario, *PATH), "a Scenario, a shipped name or a path")
+    if controllers is not None:
+        _names("controllers", controllers)
+    _check_type("kind", kind, (str, type(None)), f"{', '.join(FMU_KINDS)} or None")
     sc = resolve_scenario(scenario)
     if overrides:
         sc = sc.with_overrides(**overrides)
@@ -246,6 +280,7 @@ def simulate(
     if kind is not None and kind not in FMU_KINDS:
         raise FmuError(f"kind {kind!r} is invalid: allowed {', '.join(FMU_KINDS)}")
     folder = _fmu_folder(fmus)
+    check_fmus(folder, chosen)  # before any FMU is loaded
     with CoSimulation(folder) as sim:
         for c in chosen if kind else ():
             if (found := sim.kind(c)) != kind:
@@ -332,6 +367,13 @@ def run_campaign(
     >>> m.run_campaign(spec, fmus, "campaign", workers=1).ran   # done: nothing to run again
     0
     """
+    from .campaign.spec import Campaign
+
+    _check_type("campaign", campaign, (Campaign, *PATH), "a Campaign, a shipped name or a path")
+    _check_type("out", out, PATH, "a path (str or os.PathLike)")
+    _check_type("scheduler", scheduler, (str, type(None)), "an address tcp://host:port or None")
+    _check_type("workers", workers, (int, type(None)), "an integer >= 1 or None")
+    _check_type("progress", progress, (bool,), "True or False")
     require("campaign", "campaigns")
     from .campaign import job
 

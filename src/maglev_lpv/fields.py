@@ -5,12 +5,32 @@ values, with one message style: "<file>: <key> = <value> is invalid: allowed <wh
 from __future__ import annotations
 
 import math
+import sys
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NoReturn
 
 from .errors import ScenarioError
+
+
+def is_finite_number(value: object) -> bool:
+    """An int or float (not a bool) that is finite as a float: an int too big for a float
+    (1 followed by 400 zeros) is not (math.isfinite raised OverflowError for it)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    if isinstance(value, int):
+        return abs(value) <= sys.float_info.max
+    return math.isfinite(value)
+
+
+def shown(value: object, limit: int = 80) -> str:
+    """repr(value), cut to `limit` characters (an int of 400 digits, a table of 50 000 levels)."""
+    try:
+        text = repr(value)
+    except (RecursionError, ValueError):  # ValueError: an int beyond Python's digit limit
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else f"{text[: limit - 5]}...{text[-2:]}"
 
 
 @dataclass(frozen=True)
@@ -23,7 +43,7 @@ class Fields:
 
     def fail(self, key: str, value: object, allowed: str) -> NoReturn:
         """Raise `error` naming the file, the key, the value and what is allowed."""
-        raise self.error(f"{self.source}: {key} = {value!r} is invalid: allowed {allowed}")
+        raise self.error(f"{self.source}: {key} = {shown(value)} is invalid: allowed {allowed}")
 
     def keys(self, section: str, table: dict, allowed: tuple[str, ...]) -> None:
         """Raise `error` for the first key of `table` (a [section] of the file) not in
@@ -38,8 +58,7 @@ class Fields:
 
     def number(self, key: str, value: object, positive: bool = False) -> float:
         """A finite number (> 0 if `positive`) as a float."""
-        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-        if not ok or (positive and value <= 0):
+        if not is_finite_number(value) or (positive and value <= 0):
             self.fail(key, value, "a finite number > 0" if positive else "a finite number")
         return float(value)
 
@@ -47,9 +66,14 @@ class Fields:
         """true/false, or a finite number as a float."""
         if isinstance(value, bool):
             return value
-        if not (isinstance(value, int | float) and math.isfinite(value)):
+        if not is_finite_number(value):
             self.fail(key, value, "a finite number or true/false")
         return float(value)
+
+    def string(self, key: str, value: object) -> str:
+        if not isinstance(value, str):
+            self.fail(key, value, "a string")
+        return value
 
     def boolean(self, key: str, value: object) -> bool:
         if not isinstance(value, bool):
@@ -93,11 +117,13 @@ def read_toml(
         raise error(f"{path}: {what} file not found")
     raw = path.read_bytes()
     try:
-        return tomllib.loads(raw.decode("utf-8")), raw
+        return tomllib.loads(raw.decode("utf-8-sig")), raw  # -sig: a leading BOM is read
     except UnicodeDecodeError as e:
         raise error(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
     except tomllib.TOMLDecodeError as e:
         raise error(f"{path}: not valid TOML: {e}") from None
+    except RecursionError:
+        raise error(f"{path}: not valid TOML: nested too deeply") from None
 
 
 def shipped_or_path(

@@ -363,7 +363,7 @@ def parse_campaign(d: dict, name: str, source: str = "<campaign>", root: Path = 
         samples=samples,
         seed=seed,
         success=success,
-        description=str(d.get("description", "")),
+        description=f.string("description", d.get("description", "")),
         source=source,
     )
     if campaign.n_runs > MAX_RUNS:
