@@ -195,8 +195,8 @@ def test_a_corrupt_metrics_file_or_fmu_fails_before_the_runs(built, tmp_path, ca
 @pytest.mark.parametrize(
     ("edit", "message"),
     [
-        (lambda d: d["A"][0][0].__setitem__(0, "1.0"), "A is invalid: allowed numbers only"),
-        (lambda d: d["D"][0][0].__setitem__(0, True), "D is invalid: allowed numbers only"),
+        (lambda d: d["A"][0][0].__setitem__(0, "1.0"), "A is invalid: allowed finite numbers only"),
+        (lambda d: d["D"][0][0].__setitem__(0, True), "D is invalid: allowed finite numbers only"),
         (lambda d: d.__setitem__("rho", [0.0, 0.5, 0.4]), "rho must be strictly ascending"),
         (lambda d: d.pop("B"), "B is missing"),
     ],
