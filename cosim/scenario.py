@@ -64,7 +64,14 @@ SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
 PROFILES = ("ramp", "step")
 NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9_-]*"
-MAX_STEPS = 10_000_000  # communication steps of one run (8 signals of 8 bytes each per step)
+MAX_STEPS = 10_000_000  # communication steps of one run
+BYTES_PER_STEP = 280
+"""Peak memory of a run per communication step [B]: the bus frames as bytes objects, their
+join, the trajectory's columns and the CSV. Measured as the growth of the peak RSS of
+`maglev-lpv simulate` (one controller, native FMUs) over a 10-step run: 255 B/step at 1e5
+steps, 264 B/step at 1e6 (the signals alone are 64 B/step)."""
+
+
 MAX_ANGLE_DEG = 36_000.0  # |angles| of a scenario [deg]: 100 turns
 MAX_RATE_RAD_S = 100.0  # |initial rate| [rad/s]
 TOP_KEYS = (
@@ -298,6 +305,11 @@ def check_name(name: str, source: str) -> str:
     return name
 
 
+def run_bytes(n_steps: int) -> int:
+    """The memory a run of `n_steps` communication steps takes beyond the program's [B]."""
+    return n_steps * BYTES_PER_STEP
+
+
 def parse_scenario(d: dict, name: str, source: str = "<scenario>") -> Scenario:
     """Validate a scenario given as a dict (parsed TOML); `source` names it in error messages."""
     check_name(name, source)
@@ -315,7 +327,7 @@ def parse_scenario(d: dict, name: str, source: str = "<scenario>") -> Scenario:
             "stop_time_s",
             stop,
             f"at most {MAX_STEPS:.0e} steps of step_s = {step} "
-            f"(a run keeps {MAX_STEPS * 64 / 2**20:.0f} MiB of signals)",
+            f"(a run of that many takes about {run_bytes(MAX_STEPS) / 2**30:.1f} GiB of memory)",
         )
     reference = _reference(f, f.table("reference", d.get("reference")))
     plant = f.table("plant", d.get("plant", {}))

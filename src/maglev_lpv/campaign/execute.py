@@ -32,6 +32,7 @@ from maglev_lpv.cosim.master import CoSimulation
 from maglev_lpv.cosim.metrics import settle_time
 from maglev_lpv.cosim.run import run_one
 from maglev_lpv.cosim.scenario import Scenario
+from maglev_lpv.cosim.stop import StopRequest
 
 from ..errors import CampaignError
 from .results import BAND_KEY, FAILED, OK
@@ -177,6 +178,19 @@ def client(scheduler: str | None, workers: int) -> Iterator[Any]:
         c.close()
 
 
+WINDOW_PER_WORKER = 4
+"""Runs in flight per worker thread: enough to keep a worker busy while the client journals a
+result and submits the next run; what is not in flight is not yet submitted (a queue of every
+run held about 20 kB per run in the client, and results were read only after it was full)."""
+MIN_WINDOW = 8
+
+
+def window(c: Any) -> int:
+    """How many runs to keep submitted to the Dask client `c` (WINDOW_PER_WORKER per thread of
+    its workers now; MIN_WINDOW while none has joined yet)."""
+    return max(MIN_WINDOW, WINDOW_PER_WORKER * sum(c.nthreads().values()))
+
+
 def execute(
     c: Any,
     fmus: Path,
@@ -185,54 +199,76 @@ def execute(
     success: Success,
     record: Callable[[dict], None],
     progress: bool = True,
+    total: int | None = None,
 ) -> tuple[int, int]:
-    """Submit every run to the Dask client `c`, hand each finished row to `record` (in the
-    order they finish); returns (runs done, runs failed). A KeyboardInterrupt cancels what is
-    still running."""
+    """Run every (sample, scenario, controller) of `runs` on the Dask client `c`, handing each
+    finished row to `record` as it arrives (in the order they finish); returns (runs done, runs
+    failed). `runs` is read lazily: at most window(c) runs are submitted at a time, the next one
+    as soon as one finishes, so the client holds a bounded number of tasks whatever the size
+    of the campaign. `total`: the number of runs (for the progress bar; default len(runs)).
+    A KeyboardInterrupt cancels the runs in flight (every row handed to `record` before it
+    is kept)."""
     from distributed import as_completed
     from tqdm import tqdm
 
-    runs = list(runs)
     folder = str(Path(fmus).resolve())
-    done = failed = 0
-    if runs:
-        futures = {}
-        for priority, (sample, scenario, controller) in enumerate(runs):
-            f = c.submit(
-                run_task,
-                folder,
-                fmu_sha256,
-                sample,
-                scenario,
-                controller,
-                success,
-                pure=False,
-                priority=-priority,
-                key=f"run-{sample.index}-{controller}-{os.getpid()}-{time.time_ns()}",
-            )
-            futures[f] = (sample, scenario, controller)
-        bar = tqdm(
-            total=len(runs),
-            unit="run",
-            disable=None if progress else True,
-            dynamic_ncols=True,
-            smoothing=0.1,
+    todo = iter(runs)
+    if total is None:
+        total = len(runs)  # type: ignore[arg-type]  (a sized collection without `total`)
+    flying: dict[Any, tuple[Sample, Scenario, str]] = {}
+    queue = as_completed()
+    tag = f"{os.getpid()}-{time.time_ns()}"
+
+    def submit() -> bool:
+        """Submit the next run (False: there is none left)."""
+        run = next(todo, None)
+        if run is None:
+            return False
+        sample, scenario, controller = run
+        f = c.submit(
+            run_task,
+            folder,
+            fmu_sha256,
+            sample,
+            scenario,
+            controller,
+            success,
+            pure=False,
+            key=f"run-{sample.index}-{controller}-{tag}",
         )
-        try:
-            for f in as_completed(futures):
+        flying[f] = run
+        queue.add(f)
+        return True
+
+    done = failed = 0
+    bar = tqdm(
+        total=total,
+        unit="run",
+        disable=None if progress else True,
+        dynamic_ncols=True,
+        smoothing=0.1,
+    )
+    try:
+        for _ in range(window(c)):
+            if not submit():
+                break
+        for f in queue:
+            with StopRequest():  # a Ctrl-C arrives after the row is journaled, not in between
+                sample, scenario, controller = flying.pop(f)
                 try:
                     row = f.result()
                 except Exception as e:  # noqa: BLE001 (a dead worker, a lost task)
-                    sample, scenario, controller = futures[f]
                     row = failure_row(sample, controller, scenario, f"{type(e).__name__}: {e}")
                     row["seconds"], row["worker"] = None, ""
+                f.release()
                 record(row)
-                done += 1
-                failed += row["status"] == FAILED
-                bar.update()
-                bar.set_postfix(failed=failed, refresh=False)
-        finally:
-            bar.close()
-            if done < len(runs):
-                c.cancel(list(futures), force=True)
+            done += 1
+            failed += row["status"] == FAILED
+            bar.update()
+            bar.set_postfix(failed=failed, refresh=False)
+            submit()
+    finally:
+        bar.close()
+        if flying:
+            c.cancel(list(flying), force=True)
     return done, failed

@@ -19,9 +19,13 @@ import datetime
 import json
 import math
 import os
+import sys
+from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from maglev_lpv.cosim.metrics import METRIC_KEYS
@@ -116,21 +120,31 @@ def open_folder(out: Path, new: dict, source: Path | None) -> dict:
     return new
 
 
-def read_journal(out: Path) -> dict[tuple[int, str], dict]:
-    """The finished runs in out/runs.jsonl by (sample, controller) (a torn last line, from a
-    process killed while writing it, is skipped)."""
+def _journal_rows(out: Path) -> Iterator[dict]:
+    """The rows in out/runs.jsonl in the order they were written, read line by line (a torn
+    last line, from a process killed while writing it, is skipped)."""
     path = Path(out) / JOURNAL
-    rows: dict[tuple[int, str], dict] = {}
     if not path.exists():
-        return rows
-    for line in path.read_text(encoding="utf-8", errors="replace").splitlines():
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        if isinstance(row, dict) and "sample" in row and "controller" in row:
-            rows[int(row["sample"]), str(row["controller"])] = row
-    return rows
+        return
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for line in f:
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(row, dict) and "sample" in row and "controller" in row:
+                yield row
+
+
+def read_journal(out: Path) -> dict[tuple[int, str], dict]:
+    """The finished runs in out/runs.jsonl by (sample, controller) (see _journal_rows)."""
+    return {(int(r["sample"]), str(r["controller"])): r for r in _journal_rows(out)}
+
+
+def finished_runs(out: Path) -> set[tuple[int, str]]:
+    """The (sample, controller) of every finished run in out/runs.jsonl, without keeping the
+    rows (a million of them as dicts took gigabytes)."""
+    return {(int(r["sample"]), sys.intern(str(r["controller"]))) for r in _journal_rows(out)}
 
 
 class Journal:
@@ -155,13 +169,37 @@ class Journal:
         self._file.close()
 
 
+TABLE_CHUNK = 10_000
+"""Journal lines turned into a table at a time (the rows as dicts cost about 3 kB each)."""
+
+
 def write_table(out: Path, campaign: Campaign) -> pa.Table:
-    """results.parquet from the journal (rows sorted by sample and controller), atomically."""
+    """results.parquet from the journal (rows sorted by sample and controller; of a run
+    journaled twice, the last line), atomically. Reads the journal in chunks of TABLE_CHUNK
+    lines: the client holds the table (a few hundred bytes per row), not the rows."""
     schema = columns(campaign)
-    rows = [r for _, r in sorted(read_journal(out).items())]
-    table = pa.Table.from_pylist(
-        [{f.name: r.get(f.name) for f in schema} for r in rows], schema=schema
+    names = schema.names
+    chunks, chunk = [], []
+    for row in _journal_rows(out):
+        chunk.append({k: row.get(k) for k in names})
+        if len(chunk) == TABLE_CHUNK:
+            chunks.append(pa.Table.from_pylist(chunk, schema=schema))
+            chunk = []
+    chunks.append(pa.Table.from_pylist(chunk, schema=schema))
+    table = pa.concat_tables(chunks)
+    line = pa.array(np.arange(table.num_rows))
+    order = pc.sort_indices(
+        table.append_column("line", line),
+        [("sample", "ascending"), ("controller", "ascending"), ("line", "descending")],
     )
+    table = table.take(order)
+    if table.num_rows > 1:  # the first of each (sample, controller): its last line
+        sample = table.column("sample").to_numpy()
+        code = pc.dictionary_encode(table.column("controller").combine_chunks()).indices
+        code = code.to_numpy()
+        first = np.ones(table.num_rows, bool)
+        first[1:] = (sample[1:] != sample[:-1]) | (code[1:] != code[:-1])
+        table = table.filter(pa.array(first))
     with output_file(Path(out) / TABLE, field="results.parquet") as tmp:
         pq.write_table(table, tmp)
     return table

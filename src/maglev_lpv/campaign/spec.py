@@ -53,6 +53,7 @@ import dataclasses
 import hashlib
 import json
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -264,6 +265,14 @@ class Campaign:
         """Every sample with its scenario, each validated (and, with `fmus`, every controller
         FMU parameter checked against the controller FMUs' modelDescription); CampaignError
         naming the sample and the key otherwise. Runs nothing."""
+        return list(self._checked(fmus))
+
+    def validate(self, fmus: Path | None = None) -> list[Sample]:
+        """As check, keeping only the samples (about 1.4 kB less per sample than with their
+        scenarios: a large campaign makes each scenario again when it submits its runs)."""
+        return [sample for sample, _ in self._checked(fmus)]
+
+    def _checked(self, fmus: Path | None) -> Iterator[tuple[Sample, Scenario]]:
         if fmus is not None:
             check_fmu_parameters(
                 self.source,
@@ -273,7 +282,6 @@ class Campaign:
                 self.base.sensor,
                 self.noisy,
             )
-        out = []
         for sample in self.sample_table():
             try:
                 scenario = self.scenario(sample)
@@ -290,8 +298,7 @@ class Campaign:
                     f"≤ the stop time of every run (sample {sample.index}: "
                     f"{scenario.stop_time:g} s)",
                 )
-            out.append((sample, scenario))
-        return out
+            yield sample, scenario
 
 
 def parse_campaign(d: dict, name: str, source: str = "<campaign>", root: Path = Path()) -> Campaign:
