@@ -5,6 +5,7 @@ files built to break the checks."""
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import signal
@@ -276,3 +277,34 @@ def test_a_run_whose_worker_dies_past_the_retries_becomes_a_failed_row(built, tm
         assert row["worker"] == "" and row["seconds"] is None
     assert len(failed) < 6 and len({r["worker"] for r in res.table.to_pylist()}) == 3
     assert "## Failed runs" in res.report.read_text()
+
+
+TINY = """scenario = "base.toml"
+[parameters]
+plant.disturbance_scale = { grid = { start = 0.0, stop = 1.0, count = 10_000 } }
+"""  # 20 000 runs of 10 steps (stop = 1 s)
+
+
+@pytest.mark.slow
+def test_ctrl_c_in_a_campaign_of_20000_runs_keeps_what_finished_and_resumes(
+    built_native, tmp_path
+) -> None:
+    path = write_campaign(tmp_path, TINY, stop=1.0)
+    out = tmp_path / "out"
+    args = [str(path), "--fmus", str(built_native.folder), "--out", str(out), "--workers", "1"]
+    for _ in range(2):  # interrupted, then resumed and interrupted again
+        before = len(read_journal(out))
+        with campaign_process(args) as proc:
+            wait_for(
+                lambda n=before: len(read_journal(out)) >= n + 50,
+                START_WITHIN,
+                "50 runs journaled while the campaign runs",
+            )
+            os.killpg(proc.pid, signal.SIGINT)  # a terminal's Ctrl-C: the CLI and its workers
+            err = proc.communicate(timeout=STOP_WITHIN)[1]
+        assert proc.returncode == 130, err
+        assert err.strip() == "maglev-lpv campaign: stopped by SIGINT", err
+        lines = (out / JOURNAL).read_text().splitlines()
+        keys = [(r["sample"], r["controller"]) for r in map(json.loads, lines)]
+        assert len(keys) >= before + 50 and len(set(keys)) == len(keys)  # none run twice
+        assert pq.read_table(out / TABLE).num_rows == len(keys)

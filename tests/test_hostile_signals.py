@@ -1,10 +1,13 @@
 """Ctrl-C and SIGTERM at any moment of a command's life: during the start-up imports and in the
 moments after the work (the interpreter's teardown). The handlers hold until the process exits:
 exit code 130 / 143 with one line, never a traceback or a death by the signal. Each case sends
-its signal at random offsets to a loop of child processes (TRIES of each), bounded in time."""
+its signal at random offsets to a loop of child processes (TRIES of each, for export-ssp,
+simulate and build-fmus), bounded in time; the offsets come from an undisturbed run's timings
+on the same machine (a slower one gets later signals)."""
 
 from __future__ import annotations
 
+import json
 import random
 import signal
 import subprocess
@@ -14,6 +17,8 @@ import zipfile
 from pathlib import Path
 
 import pytest
+
+from .test_campaign import SCENARIO
 
 TRIES = 8  # child processes per case
 TIMEOUT_S = 60.0
@@ -25,13 +30,34 @@ def program() -> list[str]:
     return [str(exe)] if exe.is_file() else [sys.executable, "-m", "maglev_lpv.cli"]
 
 
-def export_ssp(fmus: Path, out: Path) -> subprocess.Popen:
+def command(name: str, built: object, tmp: Path, out: Path) -> list[str]:
+    """The arguments of `maglev-lpv NAME` writing `out` (simulate: a 20 s scenario in `tmp`)."""
+    if name == "export-ssp":
+        return ["export-ssp", "paper_ramp_nominal", "--fmus", str(built.folder), "--out", str(out)]
+    if name == "simulate":
+        scenario = tmp / "short.toml"
+        scenario.write_text(SCENARIO.format(stop=20.0))
+        return ["simulate", str(scenario), "--fmus", str(built.folder), "--out", str(out)]
+    return ["build-fmus", "--controllers", str(built.controllers), "--out", str(out)]
+
+
+COMMANDS = ("export-ssp", "simulate", "build-fmus")
+
+
+def start(args: list[str]) -> subprocess.Popen:
     return subprocess.Popen(
-        [*program(), "export-ssp", "paper_ramp_nominal", "--fmus", str(fmus), "--out", str(out)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
+        [*program(), *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
     )
+
+
+def whole(name: str, out: Path) -> bool:
+    """Whether the output of command `name` is complete."""
+    if name == "export-ssp":
+        return zipfile.ZipFile(out).testzip() is None
+    if name == "simulate":
+        return bool(json.loads((out / "metrics.json").read_text()))
+    fmus = sorted(out.glob("*.fmu"))
+    return len(fmus) == 6 and all(zipfile.ZipFile(f).testzip() is None for f in fmus)
 
 
 def catches(pid: int, signum: int) -> bool:
@@ -53,41 +79,75 @@ def check_stopped(proc: subprocess.Popen, signum: int, err: str, context: object
     assert "Traceback" not in err and "Exception ignored" not in err, (context, err)
 
 
-START_UP_S = (0.1, 0.25)
-"""Offsets [s] of the start-up signals, from the moment the interpreter catches SIGINT (its own
-initialization done): the package's imports before `main` and the command's own imports. The
-interpreter's site and the console script's `import re` before the package (about 0.03 s idle,
-more on a busy machine) are not covered."""
+def until(condition, what: str) -> float:
+    """Poll `condition` every millisecond; the time it became true [s, monotonic]."""
+    deadline = time.monotonic() + TIMEOUT_S
+    while not condition():
+        assert time.monotonic() < deadline, f"no {what} within {TIMEOUT_S:g} s"
+        time.sleep(0.001)
+    return time.monotonic()
+
+
+def handling(proc: subprocess.Popen) -> float:
+    """When the package's first import installed its handlers in `proc` [s, monotonic]: the
+    moment it catches SIGTERM (SIGINT is caught earlier, by the interpreter's own handler; a
+    Ctrl-C before the package is imported, in the interpreter's site and the console script's
+    `import re`, is a KeyboardInterrupt that no code of the package can catch)."""
+    return until(lambda: catches(proc.pid, signal.SIGTERM), "SIGTERM handler")
+
+
+def placed(proc: subprocess.Popen, out: Path) -> float:
+    """When `proc`'s output `out` is in place (or it exited) [s, monotonic]."""
+    return until(lambda: out.exists() or proc.poll() is not None, "output")
+
+
+def timings(args: list[str], out: Path) -> tuple[float, float]:
+    """One undisturbed run of `args`: the start-up [s] (from the package's handlers (handling)
+    to the command's first line on stderr, which comes after its imports) and the end [s] (from the output in place to the exit). Measured on this
+    machine, so the signals' offsets scale with its speed."""
+    proc = start(args)
+    ready = handling(proc)
+    proc.stderr.readline()
+    first = time.monotonic()
+    done = placed(proc, out)
+    err = proc.communicate(timeout=TIMEOUT_S)[1]
+    assert proc.returncode == 0, err
+    return first - ready, time.monotonic() - done
 
 
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux /proc")
 @pytest.mark.slow
-def test_a_signal_during_the_start_up_imports_ends_with_one_line(built, tmp_path):
+@pytest.mark.parametrize("name", COMMANDS)
+def test_a_signal_during_the_start_up_imports_ends_with_one_line(built, tmp_path, name):
     rng = random.Random(25)
+    starting, _ = timings(command(name, built, tmp_path, tmp_path / "t"), tmp_path / "t")
     for i in range(TRIES):
-        signum, offset = SIGNALS[i % 2], rng.uniform(*START_UP_S)
-        proc = export_ssp(built.folder, tmp_path / f"x{i}.ssp")
-        deadline = time.monotonic() + TIMEOUT_S
-        while not catches(proc.pid, signal.SIGINT) and time.monotonic() < deadline:
-            time.sleep(0.001)
+        # within the first 70 % of the start-up (the command's imports and the start of its
+        # work), never after the output is in place
+        signum, offset = SIGNALS[i % 2], rng.uniform(0.0, 0.7 * starting)
+        out = tmp_path / f"x{i}"
+        proc = start(command(name, built, tmp_path, out))
+        handling(proc)
         time.sleep(offset)
         proc.send_signal(signum)
         err = proc.communicate(timeout=TIMEOUT_S)[1]
-        check_stopped(proc, signum, err, (i, signum, offset))
-        assert proc.returncode != 0 and not (tmp_path / f"x{i}.ssp").exists()
+        check_stopped(proc, signum, err, (name, i, signum, offset, starting))
+        assert proc.returncode != 0 and not out.exists(), (name, i, offset, starting)
 
 
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux /proc")
 @pytest.mark.slow
-def test_a_signal_after_the_work_ends_with_one_line_and_the_output_whole(built, tmp_path):
+@pytest.mark.parametrize("name", COMMANDS)
+def test_a_signal_after_the_work_ends_with_one_line_and_the_output_whole(built, tmp_path, name):
     rng = random.Random(25)
+    _, ending = timings(command(name, built, tmp_path, tmp_path / "t"), tmp_path / "t")
     for i in range(TRIES):
-        signum, offset = SIGNALS[i % 2], rng.uniform(0.0, 0.05)
-        out = tmp_path / f"x{i}.ssp"
-        proc = export_ssp(built.folder, out)
-        seen = proc.stderr.readline()  # "wrote ...": the output is in, main is about to return
-        assert seen.startswith("wrote"), seen
+        signum, offset = SIGNALS[i % 2], rng.uniform(0.0, ending)
+        out = tmp_path / f"x{i}"
+        proc = start(command(name, built, tmp_path, out))
+        placed(proc, out)  # the swap is done
         time.sleep(offset)
         proc.send_signal(signum)
-        err = seen + proc.communicate(timeout=TIMEOUT_S)[1]
-        check_stopped(proc, signum, err, (i, signum, offset))
-        assert zipfile.ZipFile(out).testzip() is None
+        err = proc.communicate(timeout=TIMEOUT_S)[1]
+        check_stopped(proc, signum, err, (name, i, signum, offset, ending))
+        assert whole(name, out), (name, i)
