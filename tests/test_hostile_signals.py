@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -89,11 +90,10 @@ def until(condition, what: str) -> float:
 
 
 def handling(proc: subprocess.Popen) -> float:
-    """When the package's first import installed its handlers in `proc` [s, monotonic]: the
-    moment it catches SIGTERM (SIGINT is caught earlier, by the interpreter's own handler; a
-    Ctrl-C before the package is imported, in the interpreter's site and the console script's
-    `import re`, is a KeyboardInterrupt that no code of the package can catch)."""
-    return until(lambda: catches(proc.pid, signal.SIGTERM), "SIGTERM handler")
+    """When the interpreter of `proc` catches SIGINT (its own initialization done; from here on
+    the package's handlers must hold, bar the interpreter's site and the console script's
+    `import re` before the package, which no code of the package can cover) [s, monotonic]."""
+    return until(lambda: catches(proc.pid, signal.SIGINT), "SIGINT handler")
 
 
 def placed(proc: subprocess.Popen, out: Path) -> float:
@@ -101,18 +101,37 @@ def placed(proc: subprocess.Popen, out: Path) -> float:
     return until(lambda: out.exists() or proc.poll() is not None, "output")
 
 
+def before_the_package() -> float:
+    """How long this machine's interpreter takes from catching SIGINT to the end of `import re`
+    and its exit, without the package [s] (the least of 3 runs)."""
+    times = []
+    for _ in range(3):
+        proc = subprocess.Popen([sys.executable, "-c", "import re"])
+        ready = handling(proc)
+        proc.wait(timeout=TIMEOUT_S)
+        times.append(time.monotonic() - ready)
+    return min(times)
+
+
 def timings(args: list[str], out: Path) -> tuple[float, float]:
-    """One undisturbed run of `args`: the start-up [s] (from the package's handlers (handling)
-    to the command's first line on stderr, which comes after its imports) and the end [s] (from the output in place to the exit). Measured on this
-    machine, so the signals' offsets scale with its speed."""
-    proc = start(args)
-    ready = handling(proc)
-    proc.stderr.readline()
-    first = time.monotonic()
-    done = placed(proc, out)
-    err = proc.communicate(timeout=TIMEOUT_S)[1]
-    assert proc.returncode == 0, err
-    return first - ready, time.monotonic() - done
+    """Undisturbed runs of `args` (the least of 3): the start-up [s] (from handling to the
+    command's first line on stderr, which comes after its imports) and the end [s] (from the
+    output in place to the exit). Measured on this machine: the signals' offsets scale with
+    its speed."""
+    starts, ends = [], []
+    for _ in range(3):
+        if out.is_dir():
+            shutil.rmtree(out)
+        out.unlink(missing_ok=True)
+        proc = start(args)
+        ready = handling(proc)
+        proc.stderr.readline()
+        starts.append(time.monotonic() - ready)
+        done = placed(proc, out)
+        err = proc.communicate(timeout=TIMEOUT_S)[1]
+        assert proc.returncode == 0, err
+        ends.append(time.monotonic() - done)
+    return min(starts), min(ends)
 
 
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux /proc")
@@ -121,10 +140,12 @@ def timings(args: list[str], out: Path) -> tuple[float, float]:
 def test_a_signal_during_the_start_up_imports_ends_with_one_line(built, tmp_path, name):
     rng = random.Random(25)
     starting, _ = timings(command(name, built, tmp_path, tmp_path / "t"), tmp_path / "t")
+    early = 2 * before_the_package()
+    assert early < 0.5 * starting, (early, starting)
     for i in range(TRIES):
-        # within the first 70 % of the start-up (the command's imports and the start of its
-        # work), never after the output is in place
-        signum, offset = SIGNALS[i % 2], rng.uniform(0.0, 0.7 * starting)
+        # after the interpreter's own start (with a margin of 2x), within the first half of
+        # the command's start-up: its imports and the start of its work, never its output
+        signum, offset = SIGNALS[i % 2], rng.uniform(early, 0.5 * starting)
         out = tmp_path / f"x{i}"
         proc = start(command(name, built, tmp_path, out))
         handling(proc)
@@ -132,7 +153,8 @@ def test_a_signal_during_the_start_up_imports_ends_with_one_line(built, tmp_path
         proc.send_signal(signum)
         err = proc.communicate(timeout=TIMEOUT_S)[1]
         check_stopped(proc, signum, err, (name, i, signum, offset, starting))
-        assert proc.returncode != 0 and not out.exists(), (name, i, offset, starting)
+        context = (name, i, offset, starting, proc.returncode, err, out.exists())
+        assert proc.returncode != 0 and not out.exists(), context
 
 
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux /proc")

@@ -5,6 +5,7 @@ interpreter, one per process): by default a LocalCluster on this machine, or the
 existing scheduler (`scheduler="tcp://host:port"`), whose workers must see the FMU folder at the
 same path and run with one thread (checked before any run). Each worker process keeps one
 CoSimulation per FMU folder: the FMU instances are made once and reset (fmi2Reset) between runs.
+The runs are submitted in a bounded window (window()) and each result is recorded as it arrives.
 
 A run that fails (an FMU refusing a value or discarding a step, a non-finite state) becomes a row
 with status "failed" and its error; the campaign goes on. A run whose worker dies is retried by
@@ -180,8 +181,9 @@ def client(scheduler: str | None, workers: int) -> Iterator[Any]:
 
 WINDOW_PER_WORKER = 4
 """Runs in flight per worker thread: enough to keep a worker busy while the client journals a
-result and submits the next run; what is not in flight is not yet submitted (a queue of every
-run held about 20 kB per run in the client, and results were read only after it was full)."""
+result and submits the next run; the others are not submitted yet (every run of a campaign of
+100 000 submitted at once held 641 MiB in the client after 4 minutes, and no result was read
+before the last one was submitted)."""
 MIN_WINDOW = 8
 
 
