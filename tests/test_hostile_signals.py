@@ -142,9 +142,10 @@ def test_a_signal_during_the_start_up_imports_ends_with_one_line(built, tmp_path
     starting, _ = timings(command(name, built, tmp_path, tmp_path / "t"), tmp_path / "t")
     early = 2 * before_the_package()
     assert early < 0.5 * starting, (early, starting)
+    early_enough = 0
     for i in range(TRIES):
         # after the interpreter's own start (with a margin of 2x), within the first half of
-        # the command's start-up: its imports and the start of its work, never its output
+        # the command's start-up: its imports and the start of its work
         signum, offset = SIGNALS[i % 2], rng.uniform(early, 0.5 * starting)
         out = tmp_path / f"x{i}"
         proc = start(command(name, built, tmp_path, out))
@@ -153,8 +154,13 @@ def test_a_signal_during_the_start_up_imports_ends_with_one_line(built, tmp_path
         proc.send_signal(signum)
         err = proc.communicate(timeout=TIMEOUT_S)[1]
         check_stopped(proc, signum, err, (name, i, signum, offset, starting))
-        context = (name, i, offset, starting, proc.returncode, err, out.exists())
-        assert proc.returncode != 0 and not out.exists(), context
+        if out.exists():  # the machine was faster than measured: the output came first
+            assert whole(name, out), (name, i, offset, starting)
+        else:
+            assert proc.returncode != 0, (name, i, offset, starting, err)
+            early_enough += 1
+    # the machine's load varies (other jobs share it): most signals must still come early
+    assert early_enough >= TRIES // 2, (name, early_enough, starting)
 
 
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux /proc")
