@@ -11,7 +11,8 @@ point ρ_i and rate vertex ρ̇ = ±ν:
   𝒜 = [[A Y + B2 Ĉ, A + B2 D̂ C2], [Â, X A + B̂ C2]],  𝓑 = [[B1 + B2 D̂ D21], [X B1 + B̂ D21]],
   𝒞 = [C1 Y + D12 Ĉ, C1 + D12 D̂ C2],  𝒟 = D11 + D12 D̂ D21.
 
-Storage functions X(ρ) = Σ f_k(ρ) X_k, Y(ρ) = Σ f_k(ρ) Y_k over a basis of r = ρ/ρ_scale.
+Storage functions X(ρ) = Σ f_k(ρ) X_k, Y(ρ) = Σ f_k(ρ) Y_k over a basis of scalar functions
+f_k (f_0 = 1): powers of r = ρ/ρ_scale, or of the weights' tanh blend σ(ρ).
 `structure` says which one is constant: "Y_const" (inverse-type storage constant, controller
 state z = N' x_K with N = I − X Y, M = I) or "X_const" (N = I, M' = I − X Y). Either way the
 controller needs no ρ̇. "both" lets both vary; the exact A_K would then need ρ̇, so the
@@ -28,6 +29,7 @@ import logging
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -37,32 +39,85 @@ from .artifacts import interpolate
 from .genplant import GenPlant
 from .sdp import AffineSdp, InfeasibleSdp, block, scal, tr
 from .settings import BASES, Structure
+from .weights import ScheduledWeights
 
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
-class Basis:
-    """Scalar basis functions f_k(r) of r = ρ/ρ_scale and their ρ-derivatives."""
+class BasisFunction(Protocol):
+    """One scalar basis function f(ρ) of the storage functions."""
 
-    powers: tuple[int, ...] = (0, 2, 4)
+    label: str  # as describe() prints it, e.g. "r^2"
+
+    def value(self, rho: float) -> float:
+        """f(ρ), ρ [rad]."""
+
+    def slope(self, rho: float) -> float:
+        """∂f/∂ρ [1/rad]."""
+
+
+@dataclass(frozen=True)
+class Power:
+    """f(ρ) = r^p of r = ρ/ρ_scale (ρ_scale [rad])."""
+
+    p: int
     rho_scale: float = np.pi
 
+    @property
+    def label(self) -> str:
+        return "1" if self.p == 0 else f"r^{self.p}"
+
+    def value(self, rho: float) -> float:
+        return (rho / self.rho_scale) ** self.p
+
+    def slope(self, rho: float) -> float:
+        r = rho / self.rho_scale
+        return self.p * r ** (self.p - 1) / self.rho_scale if self.p > 0 else 0.0
+
+
+@dataclass(frozen=True)
+class BlendPower:
+    """f(ρ) = σ(ρ)^p of the weights' own tanh blend σ (design.weights.ScheduledWeights.blend)."""
+
+    p: int
+    weights: ScheduledWeights
+
+    @property
+    def label(self) -> str:
+        return "1" if self.p == 0 else "s" if self.p == 1 else f"s^{self.p}"
+
+    def value(self, rho: float) -> float:
+        return self.weights.blend(rho) ** self.p
+
+    def slope(self, rho: float) -> float:
+        if self.p == 0:
+            return 0.0
+        return self.p * self.weights.blend(rho) ** (self.p - 1) * self.weights.blend_slope(rho)
+
+
+@dataclass(frozen=True)
+class Basis:
+    """Scalar basis functions f_k(ρ) of the storage functions (f_0 = 1) and their
+    ρ-derivatives; `variable` says what the functions' variable is (for describe())."""
+
+    terms: tuple[BasisFunction, ...]
+    variable: str
+
     def __post_init__(self) -> None:
-        if not self.powers or self.powers[0] != 0 or any(p < 0 for p in self.powers):
-            raise ValueError(f"basis powers {self.powers}: must start with 0 and be >= 0")
-        if not self.rho_scale > 0:
-            raise ValueError(f"basis rho_scale = {self.rho_scale}: must be > 0")
+        if not self.terms or self.terms[0].label != "1":
+            labels = [t.label for t in self.terms]
+            raise ValueError(f"basis terms {labels}: must start with the constant 1")
+
+    def __len__(self) -> int:
+        return len(self.terms)
 
     def f(self, rho: float) -> np.ndarray:
         """f_k(ρ)."""
-        r = rho / self.rho_scale
-        return np.array([r**p for p in self.powers], dtype=float)
+        return np.array([t.value(rho) for t in self.terms], dtype=float)
 
     def df(self, rho: float) -> np.ndarray:
         """∂f_k/∂ρ [1/rad]."""
-        r = rho / self.rho_scale
-        return np.array([p * r ** (p - 1) / self.rho_scale if p > 0 else 0.0 for p in self.powers])
+        return np.array([t.slope(rho) for t in self.terms])
 
     def combine(
         self, coeffs: Sequence[np.ndarray], rho: float, v: float = 0.0
@@ -77,19 +132,45 @@ class Basis:
         )
 
     def describe(self) -> str:
-        """Human-readable basis, e.g. '{1, r^2, r^4}, r = rho/3.1416'."""
-        terms = ", ".join("1" if p == 0 else f"r^{p}" for p in self.powers)
-        return f"{{{terms}}}, r = rho/{self.rho_scale:.6g} rad"
+        """Human-readable basis, e.g. '{1, r^2, r^4}, r = rho/3.14159 rad'."""
+        return "{" + ", ".join(t.label for t in self.terms) + "}, " + self.variable
 
 
-CONSTANT_BASIS = Basis(powers=(0,))
+def _check_powers(powers: Sequence[int]) -> None:
+    if not powers or powers[0] != 0 or any(p < 0 for p in powers):
+        raise ValueError(f"basis powers {tuple(powers)}: must start with 0 and be >= 0")
 
 
-def named_basis(name: str, rho_scale: float) -> Basis:
-    """The basis called `name` in BASES, of r = ρ/rho_scale [rad]."""
+def power_basis(powers: Sequence[int], rho_scale: float = np.pi) -> Basis:
+    """The basis {r^p for p in powers} of r = ρ/rho_scale [rad]; powers start with 0."""
+    _check_powers(powers)
+    if not rho_scale > 0:
+        raise ValueError(f"basis rho_scale = {rho_scale}: must be > 0")
+    return Basis(tuple(Power(p, rho_scale) for p in powers), f"r = rho/{rho_scale:.6g} rad")
+
+
+def blend_basis(powers: Sequence[int], weights: ScheduledWeights) -> Basis:
+    """The basis {σ(ρ)^p for p in powers} of the weights' tanh blend σ (0 at ρ_p, 1 at ρ_a)."""
+    _check_powers(powers)
+    variable = (
+        f"s = sigma(rho), the weights' tanh blend ({weights.interpolation}, "
+        f"k = {weights.steepness:g}/rad)"
+    )
+    return Basis(tuple(BlendPower(p, weights) for p in powers), variable)
+
+
+CONSTANT_BASIS = power_basis((0,))
+
+
+def named_basis(name: str, weights: ScheduledWeights) -> Basis:
+    """The basis called `name` in BASES for the scheduled weights `weights` (its r = ρ/ρ_a, or
+    its blend σ)."""
     if name not in BASES:
-        raise ParameterError(f"basis = {name!r}: must be one of {', '.join(BASES)}")
-    return Basis(BASES[name], rho_scale=rho_scale)
+        raise ParameterError(f"basis = {name!r} is invalid: allowed {', '.join(BASES)}")
+    variable, powers = BASES[name]
+    if variable == "sigma":
+        return blend_basis(powers, weights)
+    return power_basis(powers, rho_scale=weights.rho_a)
 
 
 @dataclass
@@ -217,7 +298,7 @@ class SynthesisSdp:
         self.margin = margin
         n = plants[0].n
         nu_in, ny = plants[0].B2.shape[1], plants[0].C2.shape[0]
-        nb = len(basis.powers)
+        nb = len(basis)
         sdp = self.sdp = AffineSdp()
         self.gamma, self.t = sdp.scalar(), sdp.scalar()
         self.Xk = [sdp.sym(n) for _ in range(1 if structure == "X_const" else nb)]
@@ -286,7 +367,7 @@ class SynthesisSdp:
                 f"coupling margin of [Y I; I X] is {res[self.t]:.3g} ≤ 0 (Clarabel "
                 f"{res.raw_status}); raise γ, lower ν or relax the weights"
             )
-        n, nb = self.plants[0].n, len(self.basis.powers)
+        n, nb = self.plants[0].n, len(self.basis)
 
         def coeffs(Vk: list) -> list[np.ndarray]:
             # a constant storage is stored as its f_0 = 1 coefficient, so storage() stays uniform

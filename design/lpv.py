@@ -108,7 +108,7 @@ def synthesize_lpv(
         representation,
         " or ".join(REPRESENTATIONS),
     )
-    basis = basis or named_basis(PAPER_DESIGN.basis, weights.rho_a)
+    basis = basis or named_basis(PAPER_DESIGN.basis, weights)
     times: dict[str, float] = {}
     t0 = time.perf_counter()
     rho = weights.grid(grid_points)
@@ -295,26 +295,22 @@ def dense_checks(
     return DenseChecks(rho, norms, poles, lpv_margins(plant, table, rho))
 
 
-def certified_lpv(
+def checked_lpv(
     plant: MagLevPlant,
     weights: ScheduledWeights,
     settings: DesignSettings = PAPER_DESIGN,
     frozen_gamma: np.ndarray | None = None,
 ) -> CertifiedLpv:
-    """LPV synthesis, certificate and dense checks; raises SynthesisError unless all pass.
-
-    A controller table is returned only if the rate-bounded certificate (on the synthesis grid
-    and its midpoints, of the table as shipped) and every frozen H∞ norm on
-    settings.check_points evenly spaced ρ stay within settings.check_tolerance·γ and every frozen
-    closed loop is stable. frozen_gamma: the frozen LTI optima on the synthesis grid, if known.
-    """
+    """LPV synthesis with settings.basis, its certificate and dense checks, whether or not they
+    pass (`check_failure` says; certified_lpv refuses). frozen_gamma: the frozen LTI optima on
+    the synthesis grid, if known."""
     d = synthesize_lpv(
         plant,
         weights,
         settings.grid_points,
         settings.nu,
         settings.structure,
-        basis=named_basis(settings.basis, weights.rho_a),
+        basis=named_basis(settings.basis, weights),
         backoff=settings.backoff,
         table_points=settings.table_points,
         representation=settings.representation,
@@ -338,22 +334,49 @@ def certified_lpv(
     dense = np.linspace(weights.rho_p, weights.rho_a, settings.check_points)
     checks = dense_checks(plant, weights, d.table, dense)
     d.times["dense_checks_s"] = time.perf_counter() - t2
-    norms, poles = checks.frozen_hinf, checks.max_pole_real
     log.info(
         "LPV: dense grid (%d points): max frozen ‖F_l‖∞ = %.4g, min PM = %.2f°, "
         "min |GM| = %.2f dB (%.1f s)",
         dense.size,
-        norms.max(),
+        checks.frozen_hinf.max(),
         checks.min_pm_deg,
         checks.min_gm_db,
         d.times["dense_checks_s"],
     )
-    limit = settings.check_tolerance * d.gamma
-    if cert.gamma > limit or norms.max() > limit or poles.max() >= 0:
-        raise SynthesisError(
-            f"LPV controller table fails its checks: certificate {cert.gamma:.4g}, largest "
-            f"frozen H∞ norm {norms.max():.4g} (both must be ≤ {settings.check_tolerance:g}·γ "
-            f"= {limit:.4g}), largest frozen pole real part {poles.max():.3g} (must be < 0); "
-            "try another representation or basis, a denser grid or a smaller rate bound"
-        )
     return CertifiedLpv(d, cert, checks)
+
+
+def check_failure(c: CertifiedLpv, settings: DesignSettings = PAPER_DESIGN) -> str | None:
+    """Why the controller table of `c` may not be shipped (None: certificate and every frozen
+    H∞ norm ≤ settings.check_tolerance·γ, every frozen closed loop stable)."""
+    norms, poles = c.dense.frozen_hinf, c.dense.max_pole_real
+    limit = settings.check_tolerance * c.design.gamma
+    if c.certificate.gamma <= limit and norms.max() <= limit and poles.max() < 0:
+        return None
+    return (
+        f"LPV controller table (basis {settings.basis!r}) fails its checks: certificate "
+        f"{c.certificate.gamma:.4g}, largest frozen H∞ norm {norms.max():.4g} (both must be ≤ "
+        f"{settings.check_tolerance:g}·γ = {limit:.4g}), largest frozen pole real part "
+        f"{poles.max():.3g} (must be < 0); try another representation or basis, a denser grid "
+        "or a smaller rate bound"
+    )
+
+
+def certified_lpv(
+    plant: MagLevPlant,
+    weights: ScheduledWeights,
+    settings: DesignSettings = PAPER_DESIGN,
+    frozen_gamma: np.ndarray | None = None,
+) -> CertifiedLpv:
+    """LPV synthesis, certificate and dense checks; raises SynthesisError unless all pass.
+
+    A controller table is returned only if the rate-bounded certificate (on the synthesis grid
+    and its midpoints, of the table as shipped) and every frozen H∞ norm on
+    settings.check_points evenly spaced ρ stay within settings.check_tolerance·γ and every frozen
+    closed loop is stable. frozen_gamma: the frozen LTI optima on the synthesis grid, if known.
+    """
+    c = checked_lpv(plant, weights, settings, frozen_gamma)
+    failure = check_failure(c, settings)
+    if failure:
+        raise SynthesisError(failure)
+    return c

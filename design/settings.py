@@ -11,11 +11,13 @@ Structure = Literal["Y_const", "X_const", "both"]
 STRUCTURES: tuple[Structure, ...] = ("both", "X_const", "Y_const")
 Representation = Literal["grid", "dense"]
 REPRESENTATIONS: tuple[Representation, ...] = ("grid", "dense")
-BasisName = Literal["paper", "quartic"]
-# the storage functions' bases by name, as powers of r = ρ/ρ_a
-BASES: dict[BasisName, tuple[int, ...]] = {
-    "paper": (0, 2, 4),  # the paper's p0 + p1 ρ² + p2 ρ⁴
-    "quartic": (0, 1, 2, 3, 4),  # the full quartic
+BasisName = Literal["paper", "quartic", "sigma"]
+# the storage functions' bases by name: (variable, powers of it); variable "r" = ρ/ρ_a or
+# "sigma" = σ(ρ), the weights' own tanh blend (0 at ρ_p, 1 at ρ_a)
+BASES: dict[BasisName, tuple[Literal["r", "sigma"], tuple[int, ...]]] = {
+    "paper": ("r", (0, 2, 4)),  # the paper's p0 + p1 ρ² + p2 ρ⁴
+    "quartic": ("r", (0, 1, 2, 3, 4)),  # the full quartic
+    "sigma": ("sigma", (0, 1, 2)),  # {1, σ, σ²}: shaped like the weights' schedule
 }
 
 
@@ -26,7 +28,8 @@ class DesignSettings:
     nu: rate bound |ρ̇| ≤ ν of the LPV synthesis and certificate [rad/s] (paper: 0.1 °/s);
     grid_points: LPV synthesis grid over [ρ_p, ρ_a] (paper: 20); structure: which LPV storage
     functions vary with ρ (see design.lmi); basis: the storage functions' basis, a name in BASES
-    (the paper's {1, r², r⁴}, r = ρ/ρ_a); backoff: LPV γ = backoff·γ_opt before the controller
+    (the paper's {1, r², r⁴}, r = ρ/ρ_a; the full quartic; {1, σ, σ²} of the weights' blend);
+    backoff: LPV γ = backoff·γ_opt before the controller
     is built; lti_backoff: the same for the LTI H∞ controllers; representation: the shipped LPV
     controller table, "grid" (the controller at the synthesis grid points, linear in ρ between
     them, as a grid-based LPVTools controller) or "dense" (the reconstruction formula at

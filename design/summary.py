@@ -117,7 +117,7 @@ def lpv_entry(c: CertifiedLpv) -> dict:
         "controller_needs_rho_dot": False,
         "synthesis_lmis_cover_controller": d.structure != "both",
         "basis": d.basis.describe(),
-        "basis_powers": list(d.basis.powers),
+        "basis_terms": [t.label for t in d.basis.terms],
         "rate_bound_deg_s": math.degrees(d.nu),
         "rate_bound_rad_s": d.nu,
         "grid_rho": d.rho_grid.tolist(),

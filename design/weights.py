@@ -130,15 +130,28 @@ class ScheduledWeights:
             "'normalized' or 'literal'",
         )
 
+    def _tanh_frame(self) -> tuple[float, float, float, float]:
+        """(k [1/rad], β [rad], tanh(k (ρ_p − β)), tanh(k (ρ_a − β))) of the blend."""
+        k, beta = self.steepness, 0.5 * (self.rho_a - self.rho_p) + self.rho_p
+        return k, beta, math.tanh(k * (self.rho_p - beta)), math.tanh(k * (self.rho_a - beta))
+
     def blend(self, rho: float) -> float:
         """Blending factor σ(ρ): 0 at the pointing point, 1 at the slewing point (ρ clipped)."""
         r = min(max(float(rho), self.rho_p), self.rho_a)
-        k, beta = self.steepness, 0.5 * (self.rho_a - self.rho_p) + self.rho_p
+        k, beta, t_p, t_a = self._tanh_frame()
         t = math.tanh(k * (r - beta))
         if self.interpolation == "literal":
             return 0.5 * (1.0 + t)
-        t_p, t_a = math.tanh(k * (self.rho_p - beta)), math.tanh(k * (self.rho_a - beta))
         return (t - t_p) / (t_a - t_p)
+
+    def blend_slope(self, rho: float) -> float:
+        """∂σ/∂ρ [1/rad] inside [ρ_p, ρ_a] (end points included); 0 outside, where σ is clipped."""
+        r = float(rho)
+        if not self.rho_p <= r <= self.rho_a:
+            return 0.0
+        k, beta, t_p, t_a = self._tanh_frame()
+        dt = k * (1.0 - math.tanh(k * (r - beta)) ** 2)  # ∂/∂ρ tanh(k (ρ − β))
+        return 0.5 * dt if self.interpolation == "literal" else dt / (t_a - t_p)
 
     def at(self, rho: float) -> DesignPoint:
         """Weights at ρ [rad]: every parameter blended by σ(ρ) between the two design points."""

@@ -12,16 +12,18 @@ from maglev_lpv.design.artifacts import read_controller
 from maglev_lpv.design.certificate import certify
 from maglev_lpv.design.genplant import generalized_plant
 from maglev_lpv.design.hinf import STORAGE_BOUND, closed_loop, design_scaling, synthesize_lti
-from maglev_lpv.design.lmi import solve_lmis
+from maglev_lpv.design.lmi import named_basis, solve_lmis
 from maglev_lpv.design.lpv import (
     certified_lpv,
+    check_failure,
+    checked_lpv,
     frozen_norms,
     lpv_margins,
     synthesize_lpv,
 )
 from maglev_lpv.design.pipeline import lpv_figures
 from maglev_lpv.design.plant import NOMINAL_PLANT
-from maglev_lpv.design.settings import PAPER_DESIGN
+from maglev_lpv.design.settings import BASES, PAPER_DESIGN
 from maglev_lpv.design.summary import lpv_entry
 from maglev_lpv.design.weights import DEG, paper_weights
 from maglev_lpv.errors import ParameterError, SynthesisError
@@ -276,3 +278,22 @@ def test_constant_x_structure_passes_its_checks_at_the_ramp_rate(tmp_path):
     assert summary["gamma_opt"] >= 0.99 * summary["gamma_lower_bound_frozen"]
     assert summary["certificate"]["induced_l2_bound"] <= 1.05 * summary["gamma"]
     assert summary["dense_grid"]["max_frozen_hinf"] <= 1.05 * summary["gamma"]
+
+
+@pytest.mark.parametrize("basis", [b for b in BASES if b != PAPER_DESIGN.basis])
+def test_every_basis_is_certified_or_refused_with_its_numbers(basis):
+    """Another storage basis: its SDP solution verifies, γ_opt respects the frozen lower bound,
+    and check_failure (certified_lpv raises its message) either passes it or names the basis,
+    its certificate and the limit, as measured."""
+    settings = dataclasses.replace(PAPER_DESIGN, basis=basis)
+    checked = checked_lpv(NOMINAL_PLANT, WEIGHTS, settings)
+    d, cert = checked.design, checked.certificate
+    assert d.basis.describe() == named_basis(basis, WEIGHTS).describe()
+    assert d.solution.max_eig_lmi <= 1e-6 and d.gamma_opt >= 0.99 * d.gamma_lower_bound
+    assert cert.gamma >= (1 - 1e-4) * cert.max_frozen_hinf
+    failure = check_failure(checked, settings)
+    limit = settings.check_tolerance * d.gamma
+    if cert.gamma <= limit and checked.dense.frozen_hinf.max() <= limit:
+        assert failure is None
+    else:
+        assert f"basis '{basis}'" in failure and f"certificate {cert.gamma:.4g}" in failure

@@ -62,9 +62,10 @@ def design_controllers(
         The LPV controller is built at γ = backoff·γ_opt.
     lpv : bool
         False skips the LPV synthesis (LTI controllers only).
-    basis : {"paper", "quartic"}
-        The LPV storage functions' basis in r = ρ/ρ_a: the paper's {1, r², r⁴} or the full
-        quartic {1, r, r², r³, r⁴} (``maglev_lpv.design.settings.BASES``).
+    basis : {"paper", "quartic", "sigma"}
+        The LPV storage functions' basis: the paper's {1, r², r⁴} or the full quartic
+        {1, r, r², r³, r⁴} in r = ρ/ρ_a, or {1, σ, σ²} in the weights' tanh blend σ(ρ)
+        (``maglev_lpv.design.settings.BASES``).
 
     Returns
     -------

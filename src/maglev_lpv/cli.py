@@ -142,8 +142,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--basis",
         choices=tuple(BASES),
         default=PAPER_DESIGN.basis,
-        help="LPV storage functions' basis in r = ρ/ρ_a: 'paper' {1, r², r⁴} (default) or "
-        "'quartic' {1, r, r², r³, r⁴}",
+        help="LPV storage functions' basis: 'paper' {1, r², r⁴} (default), 'quartic' "
+        "{1, r, r², r³, r⁴} (r = ρ/ρ_a) or 'sigma' {1, σ, σ²} (σ: the weights' tanh blend); a "
+        "design that fails its certificate is refused with the numbers",
     )
     d.set_defaults(func=_design)
 
