@@ -13,12 +13,13 @@ from maglev_lpv.cosim.inprocess import control_law, simulate_inprocess
 from maglev_lpv.cosim.metrics import compute_metrics
 from maglev_lpv.cosim.run import Run
 from maglev_lpv.cosim.scenario import SCENARIO_DIR, load_scenario
-from maglev_lpv.metadata import environment_line
+from maglev_lpv.paper.bases import BasisResult
 from maglev_lpv.paper.figures import SIGNALS, anti_windup_figure, fig6
 from maglev_lpv.paper.findings import CLUES, direction_rows, fitting_direction, overlap
 from maglev_lpv.paper.job import ANTI_WINDUP, AW_SUFFIX, run_paper
 from maglev_lpv.paper.numbers import DIRECTIONS, HIGH, OPPOSING, PAPER_NUMBERS, PRINTED, RAMPS
 from maglev_lpv.paper.report import write_report
+from maglev_lpv.paper.studies import SCALE, STUDIES, SW, StudyResults, study_rows
 
 TABLES = {
     "hinf_pointing": lead_lag_table(wc=0.2, name="hinf_pointing"),
@@ -80,9 +81,51 @@ def test_figures_in_the_papers_layout(runs, tmp_path):
     assert all(p.stat().st_size > 10_000 for p in paths)
 
 
-def test_report_has_the_paper_numbers_beside_ours(runs, tmp_path):
+def fake_studies() -> StudyResults:
+    """Every study judged on made-up campaign rows: the switching baseline never settles for
+    ρ_switch ≤ 10°, every other run settles at 300 s (the scale study's at 300 s + 100 s·s)."""
+    raw = {}
+    for study in STUDIES:
+        rows = []
+        for campaign in study.campaigns():
+            grids = [(k, v) for k, v in study.grids.items()]
+            values = [{}]
+            for k, vs in grids:
+                values = [{**v, k: x} for v in values for x in vs]
+            for v in values:
+                for c in campaign.controllers:
+                    switch = v.get(SW + "rho_switch", 1.0)
+                    t = None if c == "switching" and switch <= math.radians(10.5) else 300.0
+                    if SCALE in v:
+                        t = 300.0 + 100.0 * v[SCALE]
+                    scale = v.get(SCALE, campaign.base.disturbance_scale)
+                    rows.append(
+                        {**v, "controller": c, "status": "ok", "t_settle_1deg_s": t, "scale": scale}
+                    )
+        raw[study.name] = rows
+    return StudyResults([r for st in STUDIES for r in study_rows(st, raw[st.name])], raw)
+
+
+def fake_bases(runs) -> list[BasisResult]:
+    """One other basis, not certified, with the short runs' LPV runs."""
+    lpv = {key: runs[name, "lpv"] for key, name in RAMPS.items()}
+    return [BasisResult("sigma", "{1, s, s^2}", 1.39, 1.46, 1.704, 1.533, 40.35, 13.95, "x", lpv)]
+
+
+def table_rows(text: str) -> list[str]:
+    """Every Markdown table row of a report (headers included, separators not)."""
+    return [line for line in text.splitlines() if line.startswith("|") and "---|" not in line]
+
+
+def test_report_answers_the_three_questions(runs, tmp_path):
     text = write_report(
-        tmp_path, runs, {"design": 1.0}, SUMMARY, anti_windup=(RAMPS[HIGH, OPPOSING], AW_SUFFIX)
+        tmp_path,
+        runs,
+        {"design": 1.0},
+        SUMMARY,
+        anti_windup=(RAMPS[HIGH, OPPOSING], AW_SUFFIX),
+        studies=fake_studies(),
+        bases=fake_bases(runs),
     ).read_text()
     assert "| LPV: smallest phase margin over ρ | 44.03° | 45.50° |" in text, text
     assert "| 13.15 dB | 14.25 dB |" in text
@@ -97,13 +140,47 @@ def test_report_has_the_paper_numbers_beside_ours(runs, tmp_path):
     assert "| nominal | LPV | first reaches θ_final | 225 s | never | never |" in text
     for d in DIRECTIONS:
         assert f"![θ, {DIRECTIONS[d]}](fig_theta_{d}.png)" in text
-    assert "## What reproduces the paper and what does not" in text
-    assert f"Environment: {environment_line()}." in text  # the runs' environment, in one line
-    assert text.count(f"| {RAMPS[HIGH, OPPOSING]}{AW_SUFFIX} |") == 2 * 4  # AW table + every run
+    questions = [
+        "## 1. Does the paper's conclusion reproduce?",
+        "## 2. Why the numbers differ",
+        "## 3. What else we learned",
+    ]
+    assert [text.index(q) for q in questions] == sorted(text.index(q) for q in questions)
+    for item in ("1. pointing H∞ at 1.6×", "2. LPV, nominal", "3. switching at 1.6×", "4. ", "5. "):
+        assert f"| {item}" in text
+    # the made-up studies: the switching statement holds for ρ_switch ≤ 10° and no other
     assert (
-        "| the LPV table has PM ≥ 40° and a gain margin ≥ 6 dB over ρ (paper: 44.03°, 13.15 dB)"
-        " | yes | min PM 45.50°, min gain margin 14.25 dB on 0 ρ |" in text
+        "| the switching baseline fails to acquire the attitude at 1.6× | ρ_switch / hysteresis "
+        "of the switching baseline | 2° (hysteresis 1°, 10°, latch): never, 5° (hysteresis 1°, "
+        "10°, latch): never, 10° (hysteresis 1°, 10°, latch): never | 15° (hysteresis" in text
     )
+    assert "none of the 32 studied values reproduces it (nearest: " in text  # LPV: 300 s
+    assert "| sigma: {1, s, s^2} | 1.3900 | 1.4600 | 1.7040 (≤ 1.5330): **not certified** |" in text
+    csv_rows = (tmp_path / "runs" / "metrics.csv").read_text().splitlines()
+    assert len(csv_rows) == 1 + len(runs)
+    assert f"| {RAMPS[HIGH, OPPOSING]} | LPV |" in text  # the anti-windup table, once
+    rows = table_rows(text)
+    assert len(rows) == len(set(rows)), [r for r in rows if rows.count(r) > 1]
+
+
+def test_study_rows_judge_every_value_once():
+    studies = fake_studies()
+    for row in studies.rows:
+        n = {"switching": 27, "scale": 13}.get(
+            row.study.name, len(next(iter(row.study.grids.values())))
+        )
+        assert len(row.holds) + len(row.fails) == n
+    scale = {r.statement: r for r in studies.rows if r.study.name == "scale"}
+    # 300 s + 100 s·s: 225 s ± 10 % never, 490 s ± 10 % for s = 1.5, 1.6, 1.7, 1.8, 1.9, 2.0
+    assert [e.main for e in scale["pointing"].holds] == [
+        "1.5×",
+        "1.6×",
+        "1.7×",
+        "1.8×",
+        "1.9×",
+        "2×",
+    ]
+    assert not scale["lpv"].holds and scale["lpv"].nearest(225.0).main == "0.8×"
 
 
 def test_report_tolerates_missing_design_results(runs, tmp_path):
@@ -127,7 +204,7 @@ def test_run_paper_whole_chain(tmp_path, caplog):
     FMUs: the chain is the same for both kinds, and the pythonfmu FMUs' 68 runs took about
     170 s on 2 busy cores; test_native_agreement runs every shipped scenario through both."""
     with caplog.at_level("INFO", logger="maglev_lpv"):
-        report = run_paper(tmp_path, make_design=FakeDesign, kind="native")
+        report = run_paper(tmp_path, make_design=FakeDesign, kind="native", bases=())
     assert "== FMUs: done in" in caplog.text and "[paper_ramp_1p6] switching:" in caplog.text
     entries = json.loads((tmp_path / "runs" / "metrics.json").read_text())
     shipped = sorted(SCENARIO_DIR.glob("*.toml"))

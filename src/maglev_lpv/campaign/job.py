@@ -51,6 +51,7 @@ def run_campaign(
     scheduler: str | None = None,
     workers: int | None = None,
     progress: bool = False,
+    report: bool = True,
 ) -> CampaignResult:
     """Run `campaign` (a Campaign, a campaign file, or a shipped campaign's name) through the
     FMUs in `fmus` into the folder `out` (see results.py for its files), on a LocalCluster of
@@ -60,7 +61,8 @@ def run_campaign(
     controller FMU parameters it sets, the FMUs, the output folder (and that a previous output
     there belongs to the same campaign). A rerun skips the finished runs. Raises CampaignError
     (or the FmuError / ParameterError of a bad FMU folder / output path); KeyboardInterrupt
-    (Ctrl-C) stops it with the finished runs kept.
+    (Ctrl-C) stops it with the finished runs kept. report=False: no report.md and figures
+    (a caller that reads the table only).
     """
     source = None if isinstance(campaign, Campaign) else campaign
     spec = resolve_campaign(campaign)
@@ -118,10 +120,10 @@ def run_campaign(
             spec.n_runs,
             out / "results.parquet",
         )
-        report = None
-        if table.num_rows == spec.n_runs:
+        written = None
+        if report and table.num_rows == spec.n_runs:
             from .report import write_report
 
-            report = write_report(out, spec, table, record)
-            log.info("wrote %s", report)
-    return CampaignResult(out, table, report, spec.n_runs, ran, failed)
+            written = write_report(out, spec, table, record)
+            log.info("wrote %s", written)
+    return CampaignResult(out, table, written, spec.n_runs, ran, failed)

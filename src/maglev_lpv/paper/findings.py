@@ -24,6 +24,7 @@ from .numbers import (
     POINTING_SATURATED_S,
     RAMPS,
 )
+from .studies import grouped
 
 Runs = dict[tuple[str, str], Run]
 START_S = 100.0  # the start of the slew: where a disturbance against it pushes θ below 0
@@ -277,6 +278,144 @@ def anti_windup_findings(runs: Runs, step: str, suffix: str) -> list[Finding]:
                 f"with anti-windup the 180° step settles inside 1° ({c})",
                 t is not None,
                 f"overshoot {_pct(on)}, inside 1° after {_t(t)}" + before,
+            )
+        )
+    return out
+
+
+@dataclass(frozen=True)
+class Difference:
+    """One way our runs differ from the paper: what it says, ours, and the cause with a number
+    from our runs (or that no studied value reproduces it)."""
+
+    item: str
+    paper: str
+    ours: str
+    cause: str
+
+
+def _settle(run: Run | None) -> str:
+    if run is None:
+        return "not run"
+    return f"{_pct(run)} overshoot, inside 1° after {_t(run.metrics['t_settle_1deg_s'])}"
+
+
+def study_cause(rows: list, statement: str, target_s: float | None = None) -> str:
+    """What the studies say about one statement: the values it holds for, or that none of the
+    studied values reproduces it (with the nearest one when the statement is a time)."""
+    mine = [r for r in rows if r.statement == statement]
+    if not mine:
+        return "studies not run"
+    holds = [f"{r.study.label}: {grouped(r.holds, r.study.sub_label)}" for r in mine if r.holds]
+    if holds:
+        return "holds for " + "; ".join(holds)
+    n = sum(len(r.fails) for r in mine)
+    text = f"none of the {n} studied values reproduces it"
+    near = [(e, r) for r in mine if (e := r.nearest(target_s)) is not None] if target_s else []
+    if near:
+        e, r = min(near, key=lambda er: abs(er[0].t - target_s))
+        text += f" (nearest: {r.study.label} {e.main}{'/' + e.sub if e.sub else ''}: {e.outcome})"
+    return text
+
+
+def difference_rows(
+    runs: Runs, summary: dict, study_rows: list, bases: list, suffix: str
+) -> list[Difference]:
+    """Items 1–5: where our runs (τ_d opposing the slew) differ from the paper, and why."""
+    get = getter(runs, OPPOSING)
+    out = []
+    pointing, lpv_nom, switching = (
+        get(HIGH, "hinf_pointing"),
+        get(NOMINAL, "lpv"),
+        get(HIGH, "switching"),
+    )
+    high = RAMPS[HIGH, OPPOSING]
+    p_aw, l_aw = runs.get((high + suffix, "hinf_pointing")), runs.get((high + suffix, "lpv"))
+    if pointing:
+        aw = f"; with anti-windup {_settle(p_aw)}" if p_aw else ""
+        out.append(
+            Difference(
+                "1. pointing H∞ at 1.6×",
+                "36 % overshoot, inside 1° at 490 s",
+                _settle(pointing),
+                "the integrator winds up while saturated"
+                + aw
+                + "; studies: "
+                + study_cause(study_rows, "pointing", 490.0),
+            )
+        )
+    if lpv_nom:
+        best = min(
+            (b for b in bases if b.runs.get((NOMINAL, OPPOSING))),
+            key=lambda b: b.runs[NOMINAL, OPPOSING].metrics["t_settle_1deg_s"] or math.inf,
+            default=None,
+        )
+        basis = (
+            f"; basis {best.basis}: inside 1° after "
+            f"{_t(best.runs[NOMINAL, OPPOSING].metrics['t_settle_1deg_s'])}"
+            if best is not None
+            else ""
+        )
+        out.append(
+            Difference(
+                "2. LPV, nominal",
+                "reaches 180° and inside 1° at 225 s, ≈ 8 % overshoot",
+                f"reaches 180° at {_t(lpv_nom.metrics['t_first_reach_s'])}, " + _settle(lpv_nom),
+                "our LPV design (our solver and its storage basis, not the paper's LPVTools "
+                "design)" + basis + "; studies: " + study_cause(study_rows, "lpv", 225.0),
+            )
+        )
+    if switching:
+        out.append(
+            Difference(
+                "3. switching at 1.6×",
+                "fails to acquire the attitude",
+                _settle(switching),
+                "ρ_switch and hysteresis are ours (the paper gives none); studies: "
+                + study_cause(study_rows, "switching"),
+            )
+        )
+    if p_aw and l_aw:
+        tp, tl = p_aw.metrics["t_settle_1deg_s"], l_aw.metrics["t_settle_1deg_s"]
+        wins = tp is not None and (tl is None or tp < tl)
+        out.append(
+            Difference(
+                "4. windup decides the 1.6× ranking",
+                "no anti-windup (future work)",
+                f"with anti-windup: pointing H∞ {_settle(p_aw)}; LPV {_settle(l_aw)}",
+                "the fixed-gain controller then "
+                + ("beats" if wins else "does not beat")
+                + " the LPV one: without anti-windup the LPV wins because the pointing H∞ "
+                "winds up",
+            )
+        )
+    lpv = summary.get("lpv") or {}
+    pm = (lpv.get("dense_grid") or {}).get("min_pm_deg")
+    if isinstance(pm, float):
+        others = "; ".join(
+            f"basis {b.basis}: γ_opt {b.gamma_opt:.3g}, min PM {b.min_pm_deg:.1f}°, "
+            + (
+                "certified"
+                if b.certified
+                else f"not certified (certificate {b.certificate:.4g} > {b.limit:.4g})"
+            )
+            for b in bases
+            if b.gamma_opt is not None
+            and b.basis != (summary.get("lpv_settings") or {}).get("basis")
+        )
+        low = lpv.get("gamma_lower_bound_frozen")
+        opt = lpv.get("gamma_opt")
+        cost = (
+            f"the storage basis {{1, ρ², ρ⁴}}: γ_opt {opt:.3g} against frozen optima ≤ {low:.3g}"
+            if isinstance(low, float) and isinstance(opt, float)
+            else "the storage basis"
+        )
+        out.append(
+            Difference(
+                "5. margins of the LPV table",
+                "min PM 44.03°",
+                f"min PM {pm:.2f}°",
+                cost + ("; " + others if others else ""),
             )
         )
     return out

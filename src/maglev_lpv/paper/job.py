@@ -16,9 +16,11 @@ from maglev_lpv.cosim.scenario import load_scenario, shipped_scenarios
 from maglev_lpv.design.settings import PAPER_DESIGN
 
 from ..api import build_fmus, design_controllers
-from .figures import SIGNALS, anti_windup_figure, fig6
+from .bases import OTHER_BASES, compare_bases
+from .figures import SIGNALS, anti_windup_figure, fig6, study_scale_figure
 from .numbers import DIRECTIONS, HIGH, NOMINAL, OPPOSING, RAMPS
 from .report import write_report
+from .studies import run_studies, study_fmus
 
 log = logging.getLogger(__name__)
 
@@ -54,13 +56,15 @@ def run_paper(
     make_design: Callable[[], Any] = design_controllers,
     label: str | None = None,
     kind: str = "pythonfmu",
+    bases: tuple[str, ...] = OTHER_BASES,
 ) -> Path:
     """The paper job: the paper's design, FMUs, every shipped scenario, figures, report.md.
 
     make_design: returns the design (an object with write(out) and summary(), by default
     maglev_lpv.design_controllers() with the paper's settings); label: the output folder as the
     report names it (default `out`; the command line writes into a temporary folder that becomes
-    --out); kind: the FMUs to build and run (interface.FMU_KINDS), named in the report.
+    --out); kind: the FMUs to build and run (interface.FMU_KINDS), named in the report;
+    bases: the storage bases whose LPV designs are compared with the shipped one.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -96,13 +100,22 @@ def run_paper(
             for name in first:
                 scenario = dataclasses.replace(scenarios[name], step=FINE_STEP_S)
                 fine_runs += run_scenario(scenario, sim, FINE_STEP_CONTROLLERS)
+    summary = d.summary()
+    with stage("studies", "sensitivity studies (native FMUs, campaigns)", stages):
+        native = study_fmus(out, kind)
+        studies = run_studies(native, out / "studies") if native else None
+    with stage("bases", f"the LPV design with the bases {', '.join(bases) or '—'}", stages):
+        frozen = [row["gamma_lmi"] for row in summary.get("frozen_grid", [])] or None
+        compared = compare_bases(out / "bases", out / "controllers", native, frozen, bases)
     with stage("report", "figures and report", stages):
+        if studies is not None and studies.raw.get("scale"):
+            study_scale_figure(studies.raw["scale"], out)
         for direction in DIRECTIONS:
             for signal in SIGNALS:
                 fig6(runs, out, direction, signal)
         anti_windup_figure(runs, out, list(AW_FIGURE), AW_SUFFIX)
         report = write_report(
-            out, runs, stages, d.summary(), fine_runs, (AW_STEP, AW_SUFFIX), label=label
+            out, runs, stages, summary, fine_runs, (AW_STEP, AW_SUFFIX), label, studies, compared
         )
     log.info("report: %s", report)
     return report

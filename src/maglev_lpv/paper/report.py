@@ -1,10 +1,12 @@
-"""report.md of the paper job: the paper's numbers beside ours, the figures, every run's metrics.
+"""report.md of the paper job: does the paper's conclusion reproduce, why the numbers differ, what
+else we learned; every run's metrics beside it as CSV.
 
 Everything comes from the runs and the design summary (design.summary); nothing is recomputed.
 """
 
 from __future__ import annotations
 
+import csv
 import datetime
 import math
 from collections.abc import Iterable, Sequence
@@ -18,9 +20,10 @@ from maglev_lpv.design.settings import PAPER_DESIGN
 
 from ..interface import CONTROLLER_FMUS
 from ..metadata import environment_line, package_version
+from .bases import BasisResult, shipped_result
 from .findings import (
-    Finding,
     anti_windup_findings,
+    difference_rows,
     direction_rows,
     fitting_direction,
     ranking_findings,
@@ -37,12 +40,13 @@ from .numbers import (
     PRINTED,
     RAMPS,
 )
+from .studies import STATEMENTS, StudyResults, grouped
 from .tables import (
     MARGIN_KEYS,
     QUANTITIES,
     design_numbers,
     markdown_table,
-    metrics_table,
+    metrics_rows,
     number_text,
 )
 
@@ -99,11 +103,11 @@ def _design_section(summary: dict) -> list[str]:
             ],
         ]
     return [
-        "## Design",
+        "### The design",
         "",
-        *markdown_table(["quantity", "paper", "ours"], rows),
+        *markdown_table(["design quantity", "paper", "ours"], rows),
         "",
-        "The margins are those of the shipped table at every check point (linear "
+        "The LPV margins are those of the shipped table at every check point (linear "
         "interpolation between its entries, as the FMU evaluates it).",
         "",
     ]
@@ -135,19 +139,50 @@ def _direction_section(runs: dict[tuple[str, str], Run]) -> list[str]:
         else ""
     )
     return [
-        "## Which way the disturbance pushes",
+        "### Which way the disturbance pushes",
         "",
         f"As printed, τ_d = s·({1e6 * plant.tau_d0:g} + {1e6 * plant.tau_d1:g} sin θ) µN·m pushes "
         f"the satellite along the 0 → 180° slew{where}. The paper's own statements about its runs "
-        "decide the direction; our runs of both:",
+        "decide the direction. " + verdict,
         "",
         *markdown_table(
             ["the paper says", "criterion", *(f"ours, {v}" for v in DIRECTIONS.values())], table
         ),
         "",
-        verdict,
+    ]
+
+
+MARK = {True: "yes", False: "**no**", None: "not run"}
+
+
+def _ranking_section(runs: dict[tuple[str, str], Run]) -> list[str]:
+    by = {d: ranking_findings(runs, d) for d in DIRECTIONS}
+    claims = list(dict.fromkeys(f.claim for d in DIRECTIONS for f in by[d]))
+    rows = []
+    for claim in claims:
+        cells = []
+        for d in DIRECTIONS:
+            f = next((f for f in by[d] if f.claim == claim), None)
+            cells.append("not run" if f is None else f"{MARK[f.holds]}: {f.evidence}")
+        rows.append([claim, *cells])
+    held = ", ".join(
+        f"{sum(1 for f in by[d] if f.holds)} of {len(by[d])} with {text}"
+        for d, text in DIRECTIONS.items()
+    )
+    lines = [
+        "## 1. Does the paper's conclusion reproduce?",
+        "",
+        f"The paper's ranking (its claims, as below) holds {held}.",
+        "",
+        *markdown_table(["the paper's claim", *(f"{v}" for v in DIRECTIONS.values())], rows),
         "",
     ]
+    for d, text in DIRECTIONS.items():
+        lines += [f"![θ, {text}](fig_theta_{d}.png)", ""]
+    links = ", ".join(
+        f"[{sig} ({d})](fig_{sig}_{d}.png)" for d in DIRECTIONS for sig in ("tau_applied", "rho")
+    )
+    return [*lines, f"Applied torque and scheduling parameter of the same runs: {links}.", ""]
 
 
 def _paper_section(runs: dict[tuple[str, str], Run]) -> list[str]:
@@ -159,10 +194,9 @@ def _paper_section(runs: dict[tuple[str, str], Run]) -> list[str]:
             run = runs.get((RAMPS[p.case, d], p.controller))
             cells.append(ours(run) if run else "not run")
         rows.append([p.case, NAMES[p.controller], label, p.paper, *cells])
-    lines = ["## 180° ramp at 1 °/s from t = 20 s (paper Fig. 6)", ""]
-    for d, text in DIRECTIONS.items():
-        lines += [f"![θ, {text}](fig_theta_{d}.png)", ""]
-    lines += [
+    return [
+        "### The paper's numbers beside ours (180° ramp at 1 °/s from t = 20 s, Fig. 6)",
+        "",
         *markdown_table(
             [
                 "disturbance",
@@ -174,76 +208,153 @@ def _paper_section(runs: dict[tuple[str, str], Run]) -> list[str]:
             rows,
         ),
         "",
-        "Applied torque and scheduling parameter of the same runs:",
+    ]
+
+
+def _fine_step_line(runs: dict[tuple[str, str], Run], fine_runs: Sequence[Run]) -> list[str]:
+    """One sentence: how much the paper's ramps change at the finer communication step."""
+    pairs = [(runs.get((r.scenario.name, r.controller)), r) for r in fine_runs]
+    pairs = [(a, b) for a, b in pairs if a is not None]
+    if not pairs:
+        return []
+    key = "t_settle_1deg_s"
+    both = [(a, b) for a, b in pairs if a.metrics[key] is not None and b.metrics[key] is not None]
+    dt = max((abs(a.metrics[key] - b.metrics[key]) for a, b in both), default=math.nan)
+    dp = max(abs(a.metrics["overshoot_pct"] - b.metrics["overshoot_pct"]) for a, b in pairs)
+    steps = sorted({f"{b.scenario.step:g} s" for _, b in pairs})
+    return [
+        f"The paper's ramps again at a {', '.join(steps)} step ({len(pairs)} runs, "
+        f"{', '.join(sorted({NAMES[b.controller] for _, b in pairs}))}): the time inside 1° "
+        f"changes by at most {dt:.1f} s ({len(both)} runs settle at both steps), the overshoot "
+        f"by at most {dp:.1f} percentage points: sampling does not explain the differences.",
         "",
     ]
-    for d, text in DIRECTIONS.items():
-        lines += [
-            f"![τ, {text}](fig_tau_applied_{d}.png)",
-            "",
-            f"![ρ, {text}](fig_rho_{d}.png)",
-            "",
+
+
+def _studies_table(studies: StudyResults) -> list[str]:
+    rows = [
+        [
+            STATEMENTS[r.statement].paper,
+            r.study.label,
+            grouped(r.holds, r.study.sub_label) or "—",
+            grouped(r.fails, r.study.sub_label) or "—",
         ]
-    return lines
+        for r in studies.rows
+    ]
+    criteria = "; ".join(f"{s.paper}: {s.criterion}" for s in STATEMENTS.values())
+    return [
+        "### Sensitivity studies: which unstated values reproduce the paper's statements",
+        "",
+        "Each study is a campaign of the paper's ramp with τ_d opposing the slew, run on the "
+        "native FMUs (`studies/<campaign>/results.parquet`); everything else as in our runs. "
+        f"Criteria: {criteria}. Each value is shown with our time inside 1°.",
+        "",
+        *markdown_table(["statement", "varied", "holds for", "does not hold for"], rows),
+        "",
+    ]
 
 
-def _finding_rows(findings: list[Finding]) -> list[list[str]]:
-    mark = {True: "yes", False: "**no**", None: "not run"}
-    return [[f.claim, mark[f.holds], f.evidence] for f in findings]
-
-
-def _findings_section(
-    runs: dict[tuple[str, str], Run], summary: dict, step: str, suffix: str
+def _differences_section(
+    runs: dict[tuple[str, str], Run],
+    summary: dict,
+    studies: StudyResults | None,
+    bases: Sequence[BasisResult],
+    suffix: str,
+    fine_runs: Sequence[Run],
 ) -> list[str]:
-    dense = (summary.get("lpv") or {}).get("dense_grid") or {}
-    pm, gm = dense.get("min_pm_deg"), dense.get("min_gm_db")
-    margins = []
-    if isinstance(pm, float) and isinstance(gm, float):
-        margins = [
-            Finding(
-                "the LPV table has PM ≥ 40° and a gain margin ≥ 6 dB over ρ "
-                "(paper: 44.03°, 13.15 dB)",
-                pm >= 40.0 and gm >= 6.0,
-                f"min PM {pm:.2f}°, min gain margin {gm:.2f} dB on {len(dense.get('rho', []))} ρ",
-            )
-        ]
-    lines = ["## What reproduces the paper and what does not", ""]
-    for d, text in DIRECTIONS.items():
-        lines += [
-            f"The paper's ranking with {text}:",
-            "",
-            *markdown_table(["claim", "holds", "ours"], _finding_rows(ranking_findings(runs, d))),
-            "",
-        ]
-    lines += [
-        "Design and anti-windup (the latter not in the paper, which names it future work):",
+    diffs = difference_rows(runs, summary, studies.rows if studies else [], list(bases), suffix)
+    lines = [
+        "## 2. Why the numbers differ",
+        "",
+        "τ_d opposing the slew (the direction the paper's results fit); each cause with our "
+        "numbers:",
         "",
         *markdown_table(
-            ["claim", "holds", "ours"],
-            _finding_rows(margins + anti_windup_findings(runs, step, suffix)),
+            ["item", "the paper", "ours", "cause"],
+            [[d.item, d.paper, d.ours, d.cause] for d in diffs],
         ),
         "",
+        *_fine_step_line(runs, fine_runs),
     ]
-    return lines
+    if studies is None:
+        return [*lines, "The sensitivity studies were not run (see the log).", ""]
+    return [*lines, *_studies_table(studies)]
 
 
-def _anti_windup_section(runs: dict[tuple[str, str], Run], suffix: str) -> list[str]:
-    pairs = [
-        (runs[s.removesuffix(suffix), c], r)
+def _anti_windup_section(runs: dict[tuple[str, str], Run], step: str, suffix: str) -> list[str]:
+    rows = [
+        [
+            s.removesuffix(suffix),
+            NAMES[c],
+            _metrics_text(runs[s.removesuffix(suffix), c]),
+            _metrics_text(r),
+        ]
         for (s, c), r in runs.items()
         if s.endswith(suffix) and (s.removesuffix(suffix), c) in runs
     ]
+    claims = [
+        [f.claim, MARK[f.holds], f.evidence] for f in anti_windup_findings(runs, step, suffix)
+    ]
     return [
-        "## Anti-windup",
+        "### Anti-windup (not in the paper, which names it future work)",
         "",
-        "Every controller FMU has an `anti_windup` parameter (off by default: the paper's "
-        "controllers are the paper's). On, it freezes the controller's slowest real mode (its "
-        "near-integrator, the W_e pole) in a step where the torque would exceed τ_max and that "
-        "mode pushes it further; it needs only A, C and τ_max. Each run without and with it:",
+        "Every controller FMU has an `anti_windup` parameter (off in the paper's runs). On, it "
+        "freezes the controller's slowest real mode (its near-integrator, the W_e pole) in a "
+        "step where the torque would exceed τ_max and that mode pushes it further.",
         "",
         "![anti-windup](fig_anti_windup.png)",
         "",
-        *metrics_table([r for pair in pairs for r in pair]),
+        *markdown_table(["scenario", "controller", "without anti-windup", "with"], rows),
+        "",
+        *(markdown_table(["anti-windup claim", "holds", "ours"], claims) + [""] if claims else []),
+    ]
+
+
+def _metrics_text(run: Run) -> str:
+    m = run.metrics
+    t = m["t_settle_1deg_s"]
+    return f"{m['overshoot_pct']:.1f} %, inside 1° after {'never' if t is None else f'{t:.0f} s'}"
+
+
+def _bases_section(bases: Sequence[BasisResult]) -> list[str]:
+    if not bases:
+        return []
+    header = ["basis", "γ_opt", "γ", "certificate (limit)", "min PM", "min GM"]
+    header += [f"{case}, {DIRECTIONS[d]}" for (case, d) in RAMPS]
+    rows = []
+    for b in bases:
+        cert = number_text(b.certificate, "", 4)
+        verdict = "certified" if b.certified else "**not certified**"
+        rows.append(
+            [
+                f"{b.basis}: {b.describe}",
+                number_text(b.gamma_opt, "", 4),
+                number_text(b.gamma, "", 4),
+                f"{cert} (≤ {number_text(b.limit, '', 4)}): {verdict}",
+                number_text(b.min_pm_deg, "°"),
+                number_text(b.min_gm_db, " dB"),
+                *(_metrics_text(b.runs[k]) if k in b.runs else "not run" for k in RAMPS),
+            ]
+        )
+    return [
+        "### What the paper's storage basis costs",
+        "",
+        "The LPV design with each storage basis (everything else the paper's); a basis whose "
+        "certificate or frozen norms exceed 1.05 γ is not certified and never shipped, but its "
+        "controller is run here for the comparison (LPV, native FMUs):",
+        "",
+        *markdown_table(header, rows),
+        "",
+    ]
+
+
+def _scale_section(studies: StudyResults | None) -> list[str]:
+    if studies is None or not studies.raw.get("scale"):
+        return []
+    return [
+        "### Over the disturbance scale (τ_d opposing the slew)",
+        "",
+        "![time inside 1° over the disturbance scale](fig_study_scale.png)",
         "",
     ]
 
@@ -286,19 +397,27 @@ def _provenance_section(runs: dict[tuple[str, str], Run]) -> list[str]:
 
 
 NOTES = [
-    "- The paper simulates in Simulink with the continuous-time controllers; here every "
-    "controller is sampled at the communication step (exact zero-order hold); the table of the "
-    "step sensitivity above shows how much of the difference that explains.",
-    "- Our controllers are our own syntheses (the paper's weights, but our LMI solver, "
-    "storage-function basis and numerical tolerances), so γ and the closed loops differ from the "
-    "paper's LPVTools designs.",
-    "- The paper does not define its switching scheme beyond a reference; ours is the one "
-    "documented in the SwitchingController FMU (a threshold on ρ with hysteresis, bumpless).",
+    "- The paper simulates in Simulink with continuous-time controllers; here every controller "
+    "is sampled at the communication step (exact zero-order hold).",
+    "- Our controllers are our own syntheses (the paper's weights, our LMI solver, storage "
+    "basis and tolerances), so γ and the closed loops differ from the paper's LPVTools designs.",
+    "- The paper does not define its switching scheme beyond a reference; ours is a threshold on "
+    "ρ with hysteresis, bumpless (the SwitchingController FMU).",
     "- The paper's times and percentages are read off its simulation and rounded where it says "
-    '"approximately".',
-    "- With a 6.3 µN·m thruster limit the slew is saturation-dominated: small differences in the "
-    "controller's gain at large ρ shift the saturated intervals and with them every later time.",
+    '"approximately". With a 6.3 µN·m thruster limit the slew is saturation-dominated: small '
+    "differences in gain at large ρ shift the saturated intervals and every later time.",
 ]
+
+
+def write_metrics_csv(runs: Iterable[Run], path: Path) -> Path:
+    """Every run's metrics as CSV (the columns of tables.metrics_rows)."""
+    header, rows = metrics_rows(list(runs))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        writer.writerows(rows)
+    return path
 
 
 def write_report(
@@ -309,11 +428,16 @@ def write_report(
     fine_runs: Sequence[Run] = (),
     anti_windup: tuple[str, str] = ("step_slew_opposing", "_aw"),
     label: str | None = None,
+    studies: StudyResults | None = None,
+    bases: Sequence[BasisResult] = (),
 ) -> Path:
-    """Write out/report.md: the design, the disturbance direction the paper fits, the paper's
-    numbers beside ours for both directions, what reproduces and what does not, the anti-windup
-    runs (scenario name + anti_windup[1]; anti_windup[0]: the step whose settling is checked),
-    every run's metrics and the paper runs again at a smaller step (`fine_runs`, if any)."""
+    """Write out/report.md, which answers three questions in order: does the paper's conclusion
+    reproduce (the ranking in both directions, the direction clues, the paper's numbers beside
+    ours); why the numbers differ (items 1–5 with their causes, the sensitivity `studies`);
+    what else we learned (anti-windup: scenario name + anti_windup[1], anti_windup[0] the step
+    whose settling is checked; the storage `bases`; the disturbance scale; the design). Every
+    run's metrics go to out/runs/metrics.csv, not into the report. fine_runs: the paper runs
+    again at a smaller step."""
     step_scenario, suffix = anti_windup
     settings = summary.get("lpv_settings") or {}
     steps = sorted({f"{r.scenario.step:g} s" for r in runs.values()})
@@ -321,6 +445,9 @@ def write_report(
     when = f"{datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC"
     kind = fmu_kind(runs.values())
     option = "" if kind == "pythonfmu" else f" --kind {kind}"
+    csv_path = write_metrics_csv([*runs.values(), *fine_runs], out / "runs" / "metrics.csv")
+    # the shipped design's basis beside the others, when any is compared with it
+    compared = [shipped_result(summary, runs), *bases] if bases and summary.get("lpv") else []
     lines = [
         "# The paper's controller evaluation, reproduced",
         "",
@@ -336,32 +463,25 @@ def write_report(
         f"at that step); switching baseline: {_switching_setting(out)}; scenarios from "
         f"`cosim/{SCENARIO_DIR.name}/`.",
         "",
-        *_design_section(summary),
+        *_ranking_section(runs),
         *_direction_section(runs),
         *_paper_section(runs),
-        *_findings_section(runs, summary, step_scenario, suffix),
-        *_anti_windup_section(runs, suffix),
-        "## Every run",
+        *_differences_section(runs, summary, studies, compared, suffix, fine_runs),
+        "## 3. What else we learned",
         "",
-        "`runs/metrics.json`, CSV files in `runs/<scenario>/<controller>.csv`; τ_d factor = "
-        "sign·scale of the disturbance; impulse = ∫|τ| dt / lever arm (propellant proxy).",
+        *_anti_windup_section(runs, step_scenario, suffix),
+        *_bases_section(compared),
+        *_scale_section(studies),
+        *_design_section(summary),
+        "## Every run, provenance, notes",
         "",
-        *metrics_table(list(runs.values())),
+        f"Every run's metrics: [`runs/{csv_path.name}`](runs/{csv_path.name}) (also "
+        "`runs/metrics.json`; one CSV trajectory per run in `runs/<scenario>/<controller>.csv`).",
         "",
+        *NOTES,
+        "",
+        *_provenance_section(runs),
     ]
-    if fine_runs:
-        coarse = [runs[r.scenario.name, r.controller] for r in fine_runs]
-        lines += [
-            "## Sensitivity to the communication step",
-            "",
-            "The paper runs again with a smaller step (controller sampling): differences here are "
-            "the sampling effect, not the design.",
-            "",
-            *metrics_table([r for pair in zip(coarse, fine_runs, strict=True) for r in pair]),
-            "",
-        ]
-    lines += ["## Why the numbers can differ from the paper", "", *NOTES, ""]
-    lines += _provenance_section(runs)
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path

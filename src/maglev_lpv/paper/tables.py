@@ -110,7 +110,8 @@ METRIC_COLUMNS = (
 )
 
 
-def metrics_table(runs: list[Run]) -> list[str]:
+def metrics_rows(runs: list[Run]) -> tuple[list[str], list[list[str]]]:
+    """(header, one row per run) of every run's scenario settings and metrics, as text."""
     rows = [
         [
             r.scenario.name,
@@ -126,4 +127,4 @@ def metrics_table(runs: list[Run]) -> list[str]:
         for r in runs
     ]
     header = ["scenario", "controller", "step [s]", "τ_d factor", "anti-windup"]
-    return markdown_table([*header, *(c for c, _, _ in METRIC_COLUMNS)], rows)
+    return [*header, *(c for c, _, _ in METRIC_COLUMNS)], rows
