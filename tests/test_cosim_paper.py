@@ -19,7 +19,7 @@ from maglev_lpv.paper.findings import CLUES, direction_rows, fitting_direction, 
 from maglev_lpv.paper.job import ANTI_WINDUP, AW_SUFFIX, run_paper
 from maglev_lpv.paper.numbers import DIRECTIONS, HIGH, OPPOSING, PAPER_NUMBERS, PRINTED, RAMPS
 from maglev_lpv.paper.report import write_report
-from maglev_lpv.paper.studies import SCALE, STUDIES, SW, StudyResults, study_rows
+from maglev_lpv.paper.studies import SCALE, STATEMENTS, STUDIES, SW, StudyResults, study_rows
 
 TABLES = {
     "hinf_pointing": lead_lag_table(wc=0.2, name="hinf_pointing"),
@@ -150,9 +150,11 @@ def test_report_answers_the_three_questions(runs, tmp_path):
         assert f"| {item}" in text
     # the made-up studies: the switching statement holds for ρ_switch ≤ 10° and no other
     assert (
-        "| the switching baseline fails to acquire the attitude at 1.6× | ρ_switch / hysteresis "
-        "of the switching baseline | 2° (hysteresis 1°, 10°, latch): never, 5° (hysteresis 1°, "
-        "10°, latch): never, 10° (hysteresis 1°, 10°, latch): never | 15° (hysteresis" in text
+        "| switching: fails to acquire the attitude (1.6×) | ρ_switch (switching; hysteresis 1° "
+        "and a latch) | 2°: never, 5°: never, 10°: never | 15°: 300 s, 20°: 300 s," in text
+    )
+    assert (
+        "studies: holds for ρ_switch (switching; hysteresis 1° and a latch) 2°, 5°, 10° |" in text
     )
     assert "none of the 32 studied values reproduces it (nearest: " in text  # LPV: 300 s
     assert "| sigma: {1, s, s^2} | 1.3900 | 1.4600 | 1.7040 (≤ 1.5330): **not certified** |" in text
@@ -166,7 +168,7 @@ def test_report_answers_the_three_questions(runs, tmp_path):
 def test_study_rows_judge_every_value_once():
     studies = fake_studies()
     for row in studies.rows:
-        n = {"switching": 27, "scale": 13}.get(
+        n = {"switching": 18, "scale": 13}.get(
             row.study.name, len(next(iter(row.study.grids.values())))
         )
         assert len(row.holds) + len(row.fails) == n
@@ -218,6 +220,20 @@ def test_run_paper_whole_chain(tmp_path, caplog):
     assert {e["provenance"]["fmu_kind"] for e in entries} == {"native"}
     assert (tmp_path / "fig_theta_opposing.png").is_file()
     assert (tmp_path / "fig_anti_windup.png").is_file()
+    # the studies ran on the campaign engine: one row per statement and study, every row once
+    assert "== sensitivity studies (native FMUs, campaigns): done in" in caplog.text
+    assert (tmp_path / "fig_study_scale.png").is_file()
+    n = sum(len(s.statements) for s in STUDIES)
+    assert (
+        sum(
+            1
+            for r in table_rows(text)
+            if r.startswith(tuple(f"| {s.paper} |" for s in STATEMENTS.values()))
+        )
+        == n
+    )
+    rows = table_rows(text)
+    assert len(rows) == len(set(rows))
 
 
 def test_unbrakable_span_is_where_the_disturbance_exceeds_tau_max():

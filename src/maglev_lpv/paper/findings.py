@@ -24,7 +24,6 @@ from .numbers import (
     POINTING_SATURATED_S,
     RAMPS,
 )
-from .studies import grouped
 
 Runs = dict[tuple[str, str], Run]
 START_S = 100.0  # the start of the slew: where a disturbance against it pushes θ below 0
@@ -306,7 +305,11 @@ def study_cause(rows: list, statement: str, target_s: float | None = None) -> st
     mine = [r for r in rows if r.statement == statement]
     if not mine:
         return "studies not run"
-    holds = [f"{r.study.label}: {grouped(r.holds, r.study.sub_label)}" for r in mine if r.holds]
+    holds = [
+        f"{r.study.label} {', '.join(dict.fromkeys(e.main for e in r.holds))}"
+        for r in mine
+        if r.holds
+    ]
     if holds:
         return "holds for " + "; ".join(holds)
     n = sum(len(r.fails) for r in mine)
@@ -329,40 +332,37 @@ def difference_rows(
         get(NOMINAL, "lpv"),
         get(HIGH, "switching"),
     )
+    shipped = (summary.get("lpv_settings") or {}).get("basis")
     high = RAMPS[HIGH, OPPOSING]
     p_aw, l_aw = runs.get((high + suffix, "hinf_pointing")), runs.get((high + suffix, "lpv"))
     if pointing:
-        aw = f"; with anti-windup {_settle(p_aw)}" if p_aw else ""
+        if p_aw and p_aw.metrics["t_settle_1deg_s"] is not None:
+            aw = f"windup: with anti-windup {_settle(p_aw)}; "
+        else:
+            aw = f"with anti-windup {_settle(p_aw)}; " if p_aw else ""
         out.append(
             Difference(
                 "1. pointing H∞ at 1.6×",
                 "36 % overshoot, inside 1° at 490 s",
                 _settle(pointing),
-                "the integrator winds up while saturated"
-                + aw
-                + "; studies: "
-                + study_cause(study_rows, "pointing", 490.0),
+                aw + "studies: " + study_cause(study_rows, "pointing", 490.0),
             )
         )
     if lpv_nom:
-        best = min(
-            (b for b in bases if b.runs.get((NOMINAL, OPPOSING))),
-            key=lambda b: b.runs[NOMINAL, OPPOSING].metrics["t_settle_1deg_s"] or math.inf,
-            default=None,
-        )
-        basis = (
-            f"; basis {best.basis}: inside 1° after "
-            f"{_t(best.runs[NOMINAL, OPPOSING].metrics['t_settle_1deg_s'])}"
-            if best is not None
-            else ""
+        others = ", ".join(
+            f"{b.basis} {_t(b.runs[NOMINAL, OPPOSING].metrics['t_settle_1deg_s'])}"
+            for b in bases
+            if b.basis != shipped and (NOMINAL, OPPOSING) in b.runs
         )
         out.append(
             Difference(
                 "2. LPV, nominal",
                 "reaches 180° and inside 1° at 225 s, ≈ 8 % overshoot",
                 f"reaches 180° at {_t(lpv_nom.metrics['t_first_reach_s'])}, " + _settle(lpv_nom),
-                "our LPV design (our solver and its storage basis, not the paper's LPVTools "
-                "design)" + basis + "; studies: " + study_cause(study_rows, "lpv", 225.0),
+                "our LPV design (our solver and storage basis, not the paper's LPVTools design)"
+                + (f"; inside 1° with the other bases: {others}" if others else "")
+                + "; studies: "
+                + study_cause(study_rows, "lpv", 225.0),
             )
         )
     if switching:
@@ -375,18 +375,19 @@ def difference_rows(
                 + study_cause(study_rows, "switching"),
             )
         )
-    if p_aw and l_aw:
+    lpv_high = get(HIGH, "lpv")
+    if p_aw and l_aw and pointing and lpv_high:
         tp, tl = p_aw.metrics["t_settle_1deg_s"], l_aw.metrics["t_settle_1deg_s"]
         wins = tp is not None and (tl is None or tp < tl)
         out.append(
             Difference(
                 "4. windup decides the 1.6× ranking",
-                "no anti-windup (future work)",
+                "no anti-windup (future work); the LPV controller beats pointing H∞",
                 f"with anti-windup: pointing H∞ {_settle(p_aw)}; LPV {_settle(l_aw)}",
-                "the fixed-gain controller then "
+                f"without anti-windup pointing H∞ {_settle(pointing)}, LPV {_settle(lpv_high)}; "
+                "with it the fixed-gain controller "
                 + ("beats" if wins else "does not beat")
-                + " the LPV one: without anti-windup the LPV wins because the pointing H∞ "
-                "winds up",
+                + " the LPV one",
             )
         )
     lpv = summary.get("lpv") or {}
@@ -400,13 +401,13 @@ def difference_rows(
                 else f"not certified (certificate {b.certificate:.4g} > {b.limit:.4g})"
             )
             for b in bases
-            if b.gamma_opt is not None
-            and b.basis != (summary.get("lpv_settings") or {}).get("basis")
+            if b.gamma_opt is not None and b.basis != shipped
         )
         low = lpv.get("gamma_lower_bound_frozen")
         opt = lpv.get("gamma_opt")
         cost = (
-            f"the storage basis {{1, ρ², ρ⁴}}: γ_opt {opt:.3g} against frozen optima ≤ {low:.3g}"
+            f"the storage basis {lpv.get('basis')}: γ_opt {opt:.3g} against frozen optima "
+            f"≤ {low:.3g}"
             if isinstance(low, float) and isinstance(opt, float)
             else "the storage basis"
         )

@@ -20,7 +20,7 @@ from .bases import OTHER_BASES, compare_bases
 from .figures import SIGNALS, anti_windup_figure, fig6, study_scale_figure
 from .numbers import DIRECTIONS, HIGH, NOMINAL, OPPOSING, RAMPS
 from .report import write_report
-from .studies import run_studies, study_fmus
+from .studies import prepare_studies, run_studies
 
 log = logging.getLogger(__name__)
 
@@ -75,6 +75,7 @@ def run_paper(
         d.write(out)
     with stage("FMUs", "FMUs", stages):
         build_fmus(out / "controllers", out / "fmus", kind=kind)
+    building = prepare_studies(out, kind)  # the studies' native FMUs, built meanwhile
     runs: dict[tuple[str, str], Run] = {}
     first = [RAMPS[c, d] for d in DIRECTIONS for c in (NOMINAL, HIGH)]
     paths = sorted(
@@ -102,8 +103,7 @@ def run_paper(
                 fine_runs += run_scenario(scenario, sim, FINE_STEP_CONTROLLERS)
     summary = d.summary()
     with stage("studies", "sensitivity studies (native FMUs, campaigns)", stages):
-        native = study_fmus(out, kind)
-        studies = run_studies(native, out / "studies") if native else None
+        studies, native = run_studies(out, kind, building)
     with stage("bases", f"the LPV design with the bases {', '.join(bases) or '—'}", stages):
         frozen = [row["gamma_lmi"] for row in summary.get("frozen_grid", [])] or None
         compared = compare_bases(out / "bases", out / "controllers", native, frozen, bases)

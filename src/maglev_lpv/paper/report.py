@@ -21,6 +21,7 @@ from maglev_lpv.design.settings import PAPER_DESIGN
 from ..interface import CONTROLLER_FMUS
 from ..metadata import environment_line, package_version
 from .bases import BasisResult, shipped_result
+from .figures import AW_CONTROLLERS
 from .findings import (
     anti_windup_findings,
     difference_rows,
@@ -40,7 +41,7 @@ from .numbers import (
     PRINTED,
     RAMPS,
 )
-from .studies import STATEMENTS, StudyResults, grouped
+from .studies import STATEMENTS, StudyResults, grouped, second_values
 from .tables import (
     MARGIN_KEYS,
     QUANTITIES,
@@ -236,8 +237,8 @@ def _studies_table(studies: StudyResults) -> list[str]:
         [
             STATEMENTS[r.statement].paper,
             r.study.label,
-            grouped(r.holds, r.study.sub_label) or "—",
-            grouped(r.fails, r.study.sub_label) or "—",
+            grouped(r.holds, second_values(r)) or "—",
+            grouped(r.fails, second_values(r)) or "—",
         ]
         for r in studies.rows
     ]
@@ -247,7 +248,8 @@ def _studies_table(studies: StudyResults) -> list[str]:
         "",
         "Each study is a campaign of the paper's ramp with τ_d opposing the slew, run on the "
         "native FMUs (`studies/<campaign>/results.parquet`); everything else as in our runs. "
-        f"Criteria: {criteria}. Each value is shown with our time inside 1°.",
+        f"Criteria: {criteria}. Each value is shown with our time inside 1° (a value without its "
+        "second one in brackets: the same time for each).",
         "",
         *markdown_table(["statement", "varied", "holds for", "does not hold for"], rows),
         "",
@@ -283,14 +285,11 @@ def _differences_section(
 
 def _anti_windup_section(runs: dict[tuple[str, str], Run], step: str, suffix: str) -> list[str]:
     rows = [
-        [
-            s.removesuffix(suffix),
-            NAMES[c],
-            _metrics_text(runs[s.removesuffix(suffix), c]),
-            _metrics_text(r),
-        ]
+        [base, NAMES[c], _metrics_text(runs[base, c]), _metrics_text(r)]
         for (s, c), r in runs.items()
-        if s.endswith(suffix) and (s.removesuffix(suffix), c) in runs
+        if c in AW_CONTROLLERS
+        and s.endswith(suffix)
+        and ((base := s.removesuffix(suffix)), c) in runs
     ]
     claims = [
         [f.claim, MARK[f.holds], f.evidence] for f in anti_windup_findings(runs, step, suffix)
@@ -300,7 +299,8 @@ def _anti_windup_section(runs: dict[tuple[str, str], Run], step: str, suffix: st
         "",
         "Every controller FMU has an `anti_windup` parameter (off in the paper's runs). On, it "
         "freezes the controller's slowest real mode (its near-integrator, the W_e pole) in a "
-        "step where the torque would exceed τ_max and that mode pushes it further.",
+        "step where the torque would exceed τ_max and that mode pushes it further. The LPV and "
+        "pointing H∞ runs (every controller's in `runs/metrics.csv`):",
         "",
         "![anti-windup](fig_anti_windup.png)",
         "",

@@ -9,12 +9,14 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 from maglev_lpv.design.plant import NOMINAL_PLANT
 
 from ..campaign.spec import Campaign, parse_campaign
+from ..extras import missing
 from .numbers import NAMES, NOMINAL, OPPOSING, RAMPS
 
 log = logging.getLogger(__name__)
@@ -47,16 +49,16 @@ def _window(target_s: float) -> str:
 POINTING, SWITCHING, LPV = "pointing", "switching", "lpv"
 STATEMENTS = {
     POINTING: Statement(
-        "pointing H∞ inside 1° at 490 s at 1.6×", "hinf_pointing", 1.6, _window(490), _near(490)
+        "pointing H∞: inside 1° at 490 s (1.6×)", "hinf_pointing", 1.6, _window(490), _near(490)
     ),
     SWITCHING: Statement(
-        "the switching baseline fails to acquire the attitude at 1.6×",
+        "switching: fails to acquire the attitude (1.6×)",
         "switching",
         1.6,
         "never inside 1° by 600 s",
         lambda t: t is None,
     ),
-    LPV: Statement("LPV inside 1° at ≈ 225 s (nominal)", "lpv", 1.0, _window(225), _near(225)),
+    LPV: Statement("LPV: inside 1° at ≈ 225 s (nominal)", "lpv", 1.0, _window(225), _near(225)),
 }
 """The statements the studies test, by key (items 1–3 of what our runs do not reproduce)."""
 
@@ -83,7 +85,6 @@ class Study:
     grids: dict[str, tuple]
     text: Callable[[dict], tuple[str, str]]  # a row's value(s) as text: (main, second or "")
     statements: tuple[str, ...]
-    sub_label: str = ""  # what the second value is
 
     def campaigns(self) -> list[Campaign]:
         """The study as campaigns of the paper's ramp, τ_d opposing the slew: over its own
@@ -119,21 +120,20 @@ LATCH = math.pi  # rho_hysteresis ≥ π: the switch to pointing is never undone
 STUDIES = (
     Study(
         "switching",
-        "ρ_switch / hysteresis of the switching baseline",
+        "ρ_switch (switching; hysteresis 1° and a latch)",
         {
             SW + "rho_switch": tuple(math.radians(x) for x in (2, 5, 10, 15, 20, 30, 45, 60, 90)),
-            SW + "rho_hysteresis": (math.radians(1), math.radians(10), LATCH),
+            SW + "rho_hysteresis": (math.radians(1), LATCH),
         },
         lambda row: (
             _deg(row[SW + "rho_switch"]),
             "latch" if row[SW + "rho_hysteresis"] >= LATCH else _deg(row[SW + "rho_hysteresis"]),
         ),
         (SWITCHING,),
-        "hysteresis",
     ),
     Study(
         "step",
-        "communication step (controller sampling)",
+        "communication step",
         {"step_s": (0.05, 0.1, 0.2, 0.5)},
         _one("step_s", lambda x: f"{x:g} s"),
         (POINTING, SWITCHING, LPV),
@@ -147,21 +147,21 @@ STUDIES = (
     ),
     Study(
         "inertia",
-        "J (the controllers designed for 0.006 kg·m²)",
+        "J (designed for 0.006 kg·m²)",
         {"plant.J": tuple(f * NOMINAL_PLANT.J for f in (0.8, 0.9, 1.0, 1.1, 1.2))},
         _one("plant.J", _factor(NOMINAL_PLANT.J)),
         (POINTING, SWITCHING, LPV),
     ),
     Study(
         "authority",
-        "τ_max (the thrusters' real limit; the controllers assume 6.3 µN·m)",
+        "τ_max (controllers assume 6.3 µN·m)",
         {"thruster_authority": (0.8, 0.9, 1.0, 1.1, 1.2)},
         _one("thruster_authority", lambda x: f"{x:g}×"),
         (POINTING, SWITCHING, LPV),
     ),
     Study(
         "scale",
-        "disturbance scale (the paper's 1.6× or 1.0× were another)",
+        "disturbance scale",
         {SCALE: tuple(round(0.8 + 0.1 * i, 1) for i in range(13))},
         _one(SCALE, lambda x: f"{x:g}×"),
         (POINTING, SWITCHING, LPV),
@@ -210,16 +210,24 @@ class StudyResults:
     raw: dict[str, list[dict]]
 
 
-def grouped(entries: Sequence[Entry], sub_label: str) -> str:
+def grouped(entries: Sequence[Entry], every: Sequence[str] = ()) -> str:
     """Entries as text; a two-quantity study's values with the same main value and outcome in
-    one group: '15° (hysteresis 1°, 10°, latch): 568 s'."""
+    one group, its second values listed unless they are all of `every`: '15°: 568 s',
+    '20° (1°): 506 s'."""
     groups: dict[tuple[str, str], list[str]] = {}
     for e in entries:
         groups.setdefault((e.main, e.outcome), []).append(e.sub)
     return ", ".join(
-        f"{main} ({sub_label} {', '.join(subs)}): {outcome}" if subs[0] else f"{main}: {outcome}"
+        f"{main}: {outcome}"
+        if not subs[0] or sorted(subs) == sorted(every)
+        else f"{main} ({', '.join(subs)}): {outcome}"
         for (main, outcome), subs in groups.items()
     )
+
+
+def second_values(row: StudyRow) -> list[str]:
+    """The second values a two-quantity study ran (empty for one quantity)."""
+    return sorted({e.sub for e in (*row.holds, *row.fails) if e.sub})
 
 
 def study_rows(study: Study, rows: Sequence[dict]) -> list[StudyRow]:
@@ -244,10 +252,27 @@ def study_rows(study: Study, rows: Sequence[dict]) -> list[StudyRow]:
     return out
 
 
-def run_studies(fmus: Path, out: Path, workers: int = 2) -> StudyResults:
-    """Run every study's campaigns (out/<campaign>/: its folder, results.parquet without a
-    report) through the FMUs in `fmus` on one local cluster of `workers` one-thread
-    processes."""
+def prepare_studies(out: Path, kind: str) -> Future:
+    """Start building the studies' native FMUs (`study_fmus`) in a background thread, so that
+    the build overlaps the stages before the studies; run_studies waits for it."""
+    pool = ThreadPoolExecutor(1, thread_name_prefix="study-fmus")
+    future = pool.submit(study_fmus, Path(out), kind)
+    pool.shutdown(wait=False)  # the thread finishes the build; the future keeps its result
+    return future
+
+
+def run_studies(
+    out: Path, kind: str, building: Future | None = None, workers: int = 2
+) -> tuple[StudyResults | None, Path | None]:
+    """Run every study's campaigns (out/studies/<campaign>/: its folder, results.parquet
+    without a report) through native FMUs (`building`: prepare_studies' build, else started
+    here, while the local cluster of `workers` one-thread processes starts). Returns the
+    results and the native FMU folder (None, None where the campaign extra or the C compiler
+    is missing: logged)."""
+    building = building or prepare_studies(out, kind)
+    if absent := missing("campaign"):
+        log.warning("studies skipped: they need %s (maglev-lpv[campaign])", ", ".join(absent))
+        return None, building.result()
     from distributed import LocalCluster
 
     from ..campaign.job import run_campaign  # the campaign extra (pyarrow) only here
@@ -260,12 +285,15 @@ def run_studies(fmus: Path, out: Path, workers: int = 2) -> StudyResults:
         dashboard_address=":0",
         silence_logs=logging.ERROR,
     ) as cluster:
+        fmus = building.result()
+        if fmus is None:
+            return None, None
         for study in STUDIES:
             for campaign in study.campaigns():
                 res = run_campaign(
                     campaign,
                     fmus,
-                    Path(out) / campaign.name,
+                    Path(out) / "studies" / campaign.name,
                     cluster.scheduler_address,
                     report=False,
                 )
@@ -274,7 +302,7 @@ def run_studies(fmus: Path, out: Path, workers: int = 2) -> StudyResults:
                 raw[study.name] += [{**r, "scale": r.get(SCALE, scale)} for r in table]
                 log.info("%s: %d runs, %d failed", campaign.name, res.ran, res.failed)
     rows = [row for study in STUDIES for row in study_rows(study, raw[study.name])]
-    return StudyResults(rows, raw)
+    return StudyResults(rows, raw), fmus
 
 
 def controller_name(statement: str) -> str:
@@ -284,16 +312,12 @@ def controller_name(statement: str) -> str:
 
 def study_fmus(out: Path, kind: str) -> Path | None:
     """The native FMUs the studies run: the job's own (out/fmus) if they are native, else
-    linux64 ones built from out/controllers into out/studies/fmus; None (with the reason
-    logged) where the campaign extra or the C compiler is missing."""
+    linux64 ones built from out/controllers into out/studies/fmus; None (logged) without a C
+    compiler for them."""
     from maglev_lpv.fmu_src.native.compiler import toolchain
 
     from ..api import build_fmus
-    from ..extras import missing
 
-    if absent := missing("campaign"):
-        log.warning("studies skipped: they need %s (maglev-lpv[campaign])", ", ".join(absent))
-        return None
     if kind == "native":
         return Path(out) / "fmus"
     if not toolchain("linux64").available:
