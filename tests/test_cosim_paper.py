@@ -19,7 +19,16 @@ from maglev_lpv.paper.findings import CLUES, direction_rows, fitting_direction, 
 from maglev_lpv.paper.job import ANTI_WINDUP, AW_SUFFIX, run_paper
 from maglev_lpv.paper.numbers import DIRECTIONS, HIGH, OPPOSING, PAPER_NUMBERS, PRINTED, RAMPS
 from maglev_lpv.paper.report import write_report
-from maglev_lpv.paper.studies import SCALE, STATEMENTS, STUDIES, SW, StudyResults, study_rows
+from maglev_lpv.paper.studies import (
+    SCALE,
+    STATEMENTS,
+    STUDIES,
+    SW,
+    Entry,
+    StudyResults,
+    grouped,
+    study_rows,
+)
 
 TABLES = {
     "hinf_pointing": lead_lag_table(wc=0.2, name="hinf_pointing"),
@@ -246,3 +255,25 @@ def test_unbrakable_span_is_where_the_disturbance_exceeds_tau_max():
         assert plant.disturbance(math.radians(edge)) == pytest.approx(plant.tau_max, rel=1e-12)
     assert plant.disturbance(math.radians(90.0)) > plant.tau_max
     assert unbrakable_span(MagLevPlant()) is None  # nominal: always below τ_max
+
+
+def test_every_study_is_a_valid_campaign_with_only_the_runs_a_statement_reads():
+    runs = 0
+    for study in STUDIES:
+        for campaign in study.campaigns():
+            samples = campaign.check()  # every sample's scenario validated like a file
+            assert campaign.base.disturbance_sign == -1.0  # τ_d opposing the slew
+            scales = {sc.disturbance_scale for _, sc in samples}
+            stated = {
+                STATEMENTS[k].controller for k in study.statements if STATEMENTS[k].scale in scales
+            }
+            assert set(campaign.controllers) == stated or SCALE in study.grids
+            runs += campaign.n_runs
+    assert runs == 18 + 12 + 15 + 15 + 15 + 39
+
+
+def test_grouped_names_a_second_value_only_where_it_matters():
+    entries = [Entry("15°", "1°", 568.0), Entry("15°", "latch", 568.0), Entry("20°", "1°", 506.0)]
+    entries.append(Entry("20°", "latch", None))
+    assert grouped(entries, ["1°", "latch"]) == "15°: 568 s, 20° (1°): 506 s, 20° (latch): never"
+    assert grouped([Entry("0.1 s", "", 298.0)]) == "0.1 s: 298 s"

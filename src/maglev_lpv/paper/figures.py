@@ -136,7 +136,7 @@ def study_scale_figure(rows: list[dict], out: Path, stop_s: float = 600.0) -> Pa
     campaign rows), one line per controller; a run never inside 1° is a cross at `stop_s`;
     out/fig_study_scale.png."""
     fig, ax = plt.subplots(figsize=(8, 3.6))
-    for controller, (color, style) in FIGURE_CONTROLLERS.items():
+    for i, (controller, (color, style)) in enumerate(FIGURE_CONTROLLERS.items()):
         pts = sorted(
             (r["scale"], r["t_settle_1deg_s"])
             for r in rows
@@ -148,8 +148,11 @@ def study_scale_figure(rows: list[dict], out: Path, stop_s: float = 600.0) -> Pa
         t = np.array([np.nan if p[1] is None else p[1] for p in pts])
         ax.plot(x, t, color=color, ls=style, marker="o", ms=4, lw=1.1, label=NAMES[controller])
         never = np.isnan(t)
-        ax.plot(x[never], np.full(never.sum(), stop_s), color=color, marker="x", ls="none")
+        # crosses of different controllers apart, so that none hides another
+        ax.plot(x[never], np.full(never.sum(), stop_s + 8 * i), color=color, marker="x", ls="none")
     ax.axhline(stop_s, color="#999999", lw=0.8, ls=":")
+    for scale in (1.0, 1.6):  # the paper's nominal and high disturbance
+        ax.axvline(scale, color="#999999", lw=0.8, ls="--")
     ax.set_xlabel("disturbance scale s (τ_d opposing the slew)")
     ax.set_ylabel(f"inside 1° after [s] (× : never by {stop_s:g} s)")
     ax.grid(True, ls=":", color="#999999")

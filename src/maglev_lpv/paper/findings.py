@@ -359,10 +359,11 @@ def difference_rows(
                 "2. LPV, nominal",
                 "reaches 180° and inside 1° at 225 s, ≈ 8 % overshoot",
                 f"reaches 180° at {_t(lpv_nom.metrics['t_first_reach_s'])}, " + _settle(lpv_nom),
-                "our LPV design (our solver and storage basis, not the paper's LPVTools design)"
-                + (f"; inside 1° with the other bases: {others}" if others else "")
-                + "; studies: "
-                + study_cause(study_rows, "lpv", 225.0),
+                "studies: "
+                + study_cause(study_rows, "lpv", 225.0)
+                + (f"; inside 1° with the other storage bases: {others}" if others else "")
+                + "; what is left is our LPV synthesis itself (our solver, not the paper's "
+                "LPVTools design)",
             )
         )
     if switching:

@@ -111,6 +111,15 @@ class Study:
         return out
 
 
+def _unit(unit: str) -> Callable[[float], str]:
+    return lambda x: f"{x:g} {unit}"
+
+
+def _steps(n: int) -> str:
+    """A sensor delay of n communication steps of the paper's 0.1 s."""
+    return f"{0.1 * n:g} s"
+
+
 def _one(name: str, fmt: Callable[[float], str]) -> Callable[[dict], tuple[str, str]]:
     return lambda row: (fmt(row[name]), "")
 
@@ -131,40 +140,33 @@ STUDIES = (
         ),
         (SWITCHING,),
     ),
-    Study(
-        "step",
-        "communication step",
-        {"step_s": (0.05, 0.1, 0.2, 0.5)},
-        _one("step_s", lambda x: f"{x:g} s"),
-        (POINTING, SWITCHING, LPV),
-    ),
-    Study(
-        "delay",
-        "sensor delay",
-        {"sensor.delay_steps": (0, 1, 2, 5, 10)},
-        _one("sensor.delay_steps", lambda x: f"{0.1 * x:g} s"),
-        (POINTING, SWITCHING, LPV),
-    ),
-    Study(
-        "inertia",
-        "J (designed for 0.006 kg·m²)",
-        {"plant.J": tuple(f * NOMINAL_PLANT.J for f in (0.8, 0.9, 1.0, 1.1, 1.2))},
-        _one("plant.J", _factor(NOMINAL_PLANT.J)),
-        (POINTING, SWITCHING, LPV),
-    ),
-    Study(
-        "authority",
-        "τ_max (controllers assume 6.3 µN·m)",
-        {"thruster_authority": (0.8, 0.9, 1.0, 1.1, 1.2)},
-        _one("thruster_authority", lambda x: f"{x:g}×"),
-        (POINTING, SWITCHING, LPV),
-    ),
-    Study(
-        "scale",
-        "disturbance scale",
-        {SCALE: tuple(round(0.8 + 0.1 * i, 1) for i in range(13))},
-        _one(SCALE, lambda x: f"{x:g}×"),
-        (POINTING, SWITCHING, LPV),
+    *(
+        Study(name, label, {key: values}, _one(key, fmt), (POINTING, SWITCHING, LPV))
+        for name, label, key, values, fmt in (
+            ("step", "communication step", "step_s", (0.05, 0.1, 0.2, 0.5), _unit("s")),
+            ("delay", "sensor delay", "sensor.delay_steps", (0, 1, 2, 5, 10), _steps),
+            (
+                "inertia",
+                "J (designed for 0.006 kg·m²)",
+                "plant.J",
+                tuple(f * NOMINAL_PLANT.J for f in (0.8, 0.9, 1.0, 1.1, 1.2)),
+                _factor(NOMINAL_PLANT.J),
+            ),
+            (
+                "authority",
+                "τ_max (controllers assume 6.3 µN·m)",
+                "thruster_authority",
+                (0.8, 0.9, 1.0, 1.1, 1.2),
+                _factor(1.0),
+            ),
+            (
+                "scale",
+                "disturbance scale",
+                SCALE,
+                tuple(round(0.8 + 0.1 * i, 1) for i in range(13)),
+                _factor(1.0),
+            ),
+        )
     ),
 )
 """The studies, in the order of the report's table (the step study's 0.1 s, the delay's 0, J's
