@@ -75,7 +75,7 @@ def run_paper(
         d.write(out)
     with stage("FMUs", "FMUs", stages):
         build_fmus(out / "controllers", out / "fmus", kind=kind)
-    building = prepare_studies(out, kind)  # the studies' native FMUs, built meanwhile
+    prepared = prepare_studies(out, kind)  # native FMUs and a cluster for the studies, meanwhile
     runs: dict[tuple[str, str], Run] = {}
     first = [RAMPS[c, d] for d in DIRECTIONS for c in (NOMINAL, HIGH)]
     paths = sorted(
@@ -103,7 +103,7 @@ def run_paper(
                 fine_runs += run_scenario(scenario, sim, FINE_STEP_CONTROLLERS)
     summary = d.summary()
     with stage("studies", "sensitivity studies (native FMUs, campaigns)", stages):
-        studies, native = run_studies(out, kind, building)
+        studies, native = run_studies(out, kind, prepared)
     with stage("bases", f"the LPV design with the bases {', '.join(bases) or '—'}", stages):
         frozen = [row["gamma_lmi"] for row in summary.get("frozen_grid", [])] or None
         compared = compare_bases(out / "bases", out / "controllers", native, frozen, bases)

@@ -6,6 +6,7 @@ opposing the slew, run on the native FMUs by one local Dask cluster shared by th
 
 from __future__ import annotations
 
+import importlib
 import logging
 import math
 from collections.abc import Callable, Sequence
@@ -254,40 +255,61 @@ def study_rows(study: Study, rows: Sequence[dict]) -> list[StudyRow]:
     return out
 
 
-def prepare_studies(out: Path, kind: str) -> Future:
-    """Start building the studies' native FMUs (`study_fmus`) in a background thread, so that
-    the build overlaps the stages before the studies; run_studies waits for it."""
-    pool = ThreadPoolExecutor(1, thread_name_prefix="study-fmus")
-    future = pool.submit(study_fmus, Path(out), kind)
-    pool.shutdown(wait=False)  # the thread finishes the build; the future keeps its result
-    return future
+@dataclass
+class Preparation:
+    """What the studies need, being made in background threads: the native FMUs (study_fmus)
+    and the local cluster (None without the campaign extra)."""
+
+    fmus: Future
+    cluster: Future | None
 
 
-def run_studies(
-    out: Path, kind: str, building: Future | None = None, workers: int = 2
-) -> tuple[StudyResults | None, Path | None]:
-    """Run every study's campaigns (out/studies/<campaign>/: its folder, results.parquet
-    without a report) through native FMUs (`building`: prepare_studies' build, else started
-    here, while the local cluster of `workers` one-thread processes starts). Returns the
-    results and the native FMU folder (None, None where the campaign extra or the C compiler
-    is missing: logged)."""
-    building = building or prepare_studies(out, kind)
-    if absent := missing("campaign"):
-        log.warning("studies skipped: they need %s (maglev-lpv[campaign])", ", ".join(absent))
-        return None, building.result()
-    from distributed import LocalCluster
+def _local_cluster(workers: int) -> object:
+    """A local cluster whose workers have imported the campaign's task module already."""
+    from distributed import Client, LocalCluster
 
-    from ..campaign.job import run_campaign  # the campaign extra (pyarrow) only here
-
-    raw: dict[str, list[dict]] = {s.name: [] for s in STUDIES}
-    with LocalCluster(
+    cluster = LocalCluster(
         n_workers=workers,
         threads_per_worker=1,
         processes=True,
         dashboard_address=":0",
         silence_logs=logging.ERROR,
-    ) as cluster:
-        fmus = building.result()
+    )
+    with Client(cluster) as c:  # measured: the first campaign's runs took 5 s longer without
+        c.run(importlib.import_module, "maglev_lpv.campaign.execute")
+    return cluster
+
+
+def prepare_studies(out: Path, kind: str, workers: int = 2) -> Preparation:
+    """Start building the studies' native FMUs and starting their local cluster of `workers`
+    one-thread processes in background threads, so that both overlap the stages before the
+    studies; run_studies waits for them and closes the cluster."""
+    pool = ThreadPoolExecutor(2, thread_name_prefix="studies")
+    fmus = pool.submit(study_fmus, Path(out), kind)
+    if absent := missing("campaign"):
+        log.warning("studies skipped: they need %s (maglev-lpv[campaign])", ", ".join(absent))
+        cluster = None
+    else:
+        cluster = pool.submit(_local_cluster, workers)
+    pool.shutdown(wait=False)  # the threads finish their work; the futures keep the results
+    return Preparation(fmus, cluster)
+
+
+def run_studies(
+    out: Path, kind: str, prepared: Preparation | None = None
+) -> tuple[StudyResults | None, Path | None]:
+    """Run every study's campaigns (out/studies/<campaign>/: its folder, results.parquet
+    without a report) through the native FMUs on the local cluster of `prepared` (made here if
+    not given). Returns the results and the native FMU folder (None where the campaign extra or
+    the C compiler is missing: logged)."""
+    prepared = prepared or prepare_studies(out, kind)
+    if prepared.cluster is None:
+        return None, prepared.fmus.result()
+    from ..campaign.job import run_campaign  # the campaign extra (pyarrow) only here
+
+    raw: dict[str, list[dict]] = {s.name: [] for s in STUDIES}
+    with prepared.cluster.result() as cluster:
+        fmus = prepared.fmus.result()
         if fmus is None:
             return None, None
         for study in STUDIES:
