@@ -13,12 +13,22 @@ from maglev_lpv.cosim.inprocess import control_law, simulate_inprocess
 from maglev_lpv.cosim.metrics import compute_metrics
 from maglev_lpv.cosim.run import Run
 from maglev_lpv.cosim.scenario import SCENARIO_DIR, load_scenario
-from maglev_lpv.metadata import environment_line
+from maglev_lpv.paper.bases import BasisResult
 from maglev_lpv.paper.figures import SIGNALS, anti_windup_figure, fig6
 from maglev_lpv.paper.findings import CLUES, direction_rows, fitting_direction, overlap
 from maglev_lpv.paper.job import ANTI_WINDUP, AW_SUFFIX, run_paper
 from maglev_lpv.paper.numbers import DIRECTIONS, HIGH, OPPOSING, PAPER_NUMBERS, PRINTED, RAMPS
 from maglev_lpv.paper.report import write_report
+from maglev_lpv.paper.studies import (
+    SCALE,
+    STATEMENTS,
+    STUDIES,
+    SW,
+    Entry,
+    StudyResults,
+    grouped,
+    study_rows,
+)
 
 TABLES = {
     "hinf_pointing": lead_lag_table(wc=0.2, name="hinf_pointing"),
@@ -80,9 +90,51 @@ def test_figures_in_the_papers_layout(runs, tmp_path):
     assert all(p.stat().st_size > 10_000 for p in paths)
 
 
-def test_report_has_the_paper_numbers_beside_ours(runs, tmp_path):
+def fake_studies() -> StudyResults:
+    """Every study judged on made-up campaign rows: the switching baseline never settles for
+    ρ_switch ≤ 10°, every other run settles at 300 s (the scale study's at 300 s + 100 s·s)."""
+    raw = {}
+    for study in STUDIES:
+        rows = []
+        for campaign in study.campaigns():
+            grids = [(k, v) for k, v in study.grids.items()]
+            values = [{}]
+            for k, vs in grids:
+                values = [{**v, k: x} for v in values for x in vs]
+            for v in values:
+                for c in campaign.controllers:
+                    switch = v.get(SW + "rho_switch", 1.0)
+                    t = None if c == "switching" and switch <= math.radians(10.5) else 300.0
+                    if SCALE in v:
+                        t = 300.0 + 100.0 * v[SCALE]
+                    scale = v.get(SCALE, campaign.base.disturbance_scale)
+                    rows.append(
+                        {**v, "controller": c, "status": "ok", "t_settle_1deg_s": t, "scale": scale}
+                    )
+        raw[study.name] = rows
+    return StudyResults([r for st in STUDIES for r in study_rows(st, raw[st.name])], raw)
+
+
+def fake_bases(runs) -> list[BasisResult]:
+    """One other basis, not certified, with the short runs' LPV runs."""
+    lpv = {key: runs[name, "lpv"] for key, name in RAMPS.items()}
+    return [BasisResult("sigma", "{1, s, s^2}", 1.39, 1.46, 1.704, 1.533, 40.35, 13.95, "x", lpv)]
+
+
+def table_rows(text: str) -> list[str]:
+    """Every Markdown table row of a report (headers included, separators not)."""
+    return [line for line in text.splitlines() if line.startswith("|") and "---|" not in line]
+
+
+def test_report_answers_the_three_questions(runs, tmp_path):
     text = write_report(
-        tmp_path, runs, {"design": 1.0}, SUMMARY, anti_windup=(RAMPS[HIGH, OPPOSING], AW_SUFFIX)
+        tmp_path,
+        runs,
+        {"design": 1.0},
+        SUMMARY,
+        anti_windup=(RAMPS[HIGH, OPPOSING], AW_SUFFIX),
+        studies=fake_studies(),
+        bases=fake_bases(runs),
     ).read_text()
     assert "| LPV: smallest phase margin over ρ | 44.03° | 45.50° |" in text, text
     assert "| 13.15 dB | 14.25 dB |" in text
@@ -97,13 +149,49 @@ def test_report_has_the_paper_numbers_beside_ours(runs, tmp_path):
     assert "| nominal | LPV | first reaches θ_final | 225 s | never | never |" in text
     for d in DIRECTIONS:
         assert f"![θ, {DIRECTIONS[d]}](fig_theta_{d}.png)" in text
-    assert "## What reproduces the paper and what does not" in text
-    assert f"Environment: {environment_line()}." in text  # the runs' environment, in one line
-    assert text.count(f"| {RAMPS[HIGH, OPPOSING]}{AW_SUFFIX} |") == 2 * 4  # AW table + every run
+    questions = [
+        "## 1. Does the paper's conclusion reproduce?",
+        "## 2. Why the numbers differ",
+        "## 3. What else we learned",
+    ]
+    assert [text.index(q) for q in questions] == sorted(text.index(q) for q in questions)
+    for item in ("1. pointing H∞ at 1.6×", "2. LPV, nominal", "3. switching at 1.6×", "4. ", "5. "):
+        assert f"| {item}" in text
+    # the made-up studies: the switching statement holds for ρ_switch ≤ 10° and no other
     assert (
-        "| the LPV table has PM ≥ 40° and a gain margin ≥ 6 dB over ρ (paper: 44.03°, 13.15 dB)"
-        " | yes | min PM 45.50°, min gain margin 14.25 dB on 0 ρ |" in text
+        "| switching: fails to acquire the attitude (1.6×) | ρ_switch (switching; hysteresis 1° "
+        "and a latch) | 2°: never, 5°: never, 10°: never | 15°: 300 s, 20°: 300 s," in text
     )
+    assert (
+        "studies: holds for ρ_switch (switching; hysteresis 1° and a latch) 2°, 5°, 10° |" in text
+    )
+    assert "none of the 32 studied values reproduces it (nearest: " in text  # LPV: 300 s
+    assert "| sigma: {1, s, s^2} | 1.3900 | 1.4600 | 1.7040 (≤ 1.5330): **not certified** |" in text
+    csv_rows = (tmp_path / "runs" / "metrics.csv").read_text().splitlines()
+    assert len(csv_rows) == 1 + len(runs)
+    assert f"| {RAMPS[HIGH, OPPOSING]} | LPV |" in text  # the anti-windup table, once
+    rows = table_rows(text)
+    assert len(rows) == len(set(rows)), [r for r in rows if rows.count(r) > 1]
+
+
+def test_study_rows_judge_every_value_once():
+    studies = fake_studies()
+    for row in studies.rows:
+        n = {"switching": 18, "scale": 13}.get(
+            row.study.name, len(next(iter(row.study.grids.values())))
+        )
+        assert len(row.holds) + len(row.fails) == n
+    scale = {r.statement: r for r in studies.rows if r.study.name == "scale"}
+    # 300 s + 100 s·s: 225 s ± 10 % never, 490 s ± 10 % for s = 1.5, 1.6, 1.7, 1.8, 1.9, 2.0
+    assert [e.main for e in scale["pointing"].holds] == [
+        "1.5×",
+        "1.6×",
+        "1.7×",
+        "1.8×",
+        "1.9×",
+        "2×",
+    ]
+    assert not scale["lpv"].holds and scale["lpv"].nearest(225.0).main == "0.8×"
 
 
 def test_report_tolerates_missing_design_results(runs, tmp_path):
@@ -127,7 +215,7 @@ def test_run_paper_whole_chain(tmp_path, caplog):
     FMUs: the chain is the same for both kinds, and the pythonfmu FMUs' 68 runs took about
     170 s on 2 busy cores; test_native_agreement runs every shipped scenario through both."""
     with caplog.at_level("INFO", logger="maglev_lpv"):
-        report = run_paper(tmp_path, make_design=FakeDesign, kind="native")
+        report = run_paper(tmp_path, make_design=FakeDesign, kind="native", bases=())
     assert "== FMUs: done in" in caplog.text and "[paper_ramp_1p6] switching:" in caplog.text
     entries = json.loads((tmp_path / "runs" / "metrics.json").read_text())
     shipped = sorted(SCENARIO_DIR.glob("*.toml"))
@@ -141,6 +229,20 @@ def test_run_paper_whole_chain(tmp_path, caplog):
     assert {e["provenance"]["fmu_kind"] for e in entries} == {"native"}
     assert (tmp_path / "fig_theta_opposing.png").is_file()
     assert (tmp_path / "fig_anti_windup.png").is_file()
+    # the studies ran on the campaign engine: one row per statement and study, every row once
+    assert "== sensitivity studies (native FMUs, campaigns): done in" in caplog.text
+    assert (tmp_path / "fig_study_scale.png").is_file()
+    n = sum(len(s.statements) for s in STUDIES)
+    assert (
+        sum(
+            1
+            for r in table_rows(text)
+            if r.startswith(tuple(f"| {s.paper} |" for s in STATEMENTS.values()))
+        )
+        == n
+    )
+    rows = table_rows(text)
+    assert len(rows) == len(set(rows))
 
 
 def test_unbrakable_span_is_where_the_disturbance_exceeds_tau_max():
@@ -153,3 +255,25 @@ def test_unbrakable_span_is_where_the_disturbance_exceeds_tau_max():
         assert plant.disturbance(math.radians(edge)) == pytest.approx(plant.tau_max, rel=1e-12)
     assert plant.disturbance(math.radians(90.0)) > plant.tau_max
     assert unbrakable_span(MagLevPlant()) is None  # nominal: always below τ_max
+
+
+def test_every_study_is_a_valid_campaign_with_only_the_runs_a_statement_reads():
+    runs = 0
+    for study in STUDIES:
+        for campaign in study.campaigns():
+            samples = campaign.check()  # every sample's scenario validated like a file
+            assert campaign.base.disturbance_sign == -1.0  # τ_d opposing the slew
+            scales = {sc.disturbance_scale for _, sc in samples}
+            stated = {
+                STATEMENTS[k].controller for k in study.statements if STATEMENTS[k].scale in scales
+            }
+            assert set(campaign.controllers) == stated or SCALE in study.grids
+            runs += campaign.n_runs
+    assert runs == 18 + 12 + 15 + 15 + 15 + 39
+
+
+def test_grouped_names_a_second_value_only_where_it_matters():
+    entries = [Entry("15°", "1°", 568.0), Entry("15°", "latch", 568.0), Entry("20°", "1°", 506.0)]
+    entries.append(Entry("20°", "latch", None))
+    assert grouped(entries, ["1°", "latch"]) == "15°: 568 s, 20° (1°): 506 s, 20° (latch): never"
+    assert grouped([Entry("0.1 s", "", 298.0)]) == "0.1 s: 298 s"

@@ -72,15 +72,15 @@ def test_the_step_sensitivity_runs_use_native_fmus_where_they_build(built, tmp_p
 
     from maglev_lpv.cosim.master import CoSimulation
     from maglev_lpv.fmu_src.native.compiler import toolchain
-    from maglev_lpv.paper.job import FINE_STEP_PLATFORM, _fine_step_fmus
+    from maglev_lpv.paper.job import FINE_STEP_PLATFORM, _native_fmus
 
     out = tmp_path / "out"
     shutil.copytree(built.controllers, out / "controllers")
-    assert _fine_step_fmus(out, "native", tmp_path / "scratch") == out / "fmus"
+    assert _native_fmus(out, "native") == out / "fmus"
     if not toolchain(FINE_STEP_PLATFORM).available:
         pytest.skip(f"no toolchain for {FINE_STEP_PLATFORM}")
-    folder = _fine_step_fmus(out, "pythonfmu", tmp_path / "scratch")
-    assert folder == tmp_path / "scratch"
+    folder = _native_fmus(out, "pythonfmu")
+    assert folder == out / "studies" / "fmus"
     with CoSimulation(folder) as sim:
         assert sim.kind("lpv") == "native" and sim.kind("hinf_pointing") == "native"
 

@@ -85,9 +85,10 @@ def design_controllers(
         The LPV controller is built at γ = backoff·γ_opt.
     lpv : bool
         False skips the LPV synthesis (LTI controllers only).
-    basis : {"paper", "quartic"}, optional
-        The LPV storage functions' basis in r = ρ/ρ_a: the paper's {1, r², r⁴} or the full
-        quartic {1, r, r², r³, r⁴} (``maglev_lpv.design.settings.BASES``).
+    basis : {"paper", "quartic", "sigma"}, optional
+        The LPV storage functions' basis: the paper's {1, r², r⁴} or the full quartic
+        {1, r, r², r³, r⁴} in r = ρ/ρ_a, or {1, σ, σ²} in the weights' tanh blend σ(ρ)
+        (``maglev_lpv.design.settings.BASES``); default the design file's.
     design : path, str or DesignSpec, optional
         A design file (docs/design-file.md), the name of a shipped one ("paper",
         "6u_example") or a ``DesignSpec`` (``maglev_lpv.design.spec.load_design``); default the

@@ -165,9 +165,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--basis",
         choices=tuple(BASES),
         default=None,
-        help="LPV storage functions' basis in r = ρ/ρ_a instead of the design file's: "
-        f"'paper' {{1, r², r⁴}} (the paper's: {PAPER_DESIGN.basis}) or 'quartic' "
-        "{1, r, r², r³, r⁴}",
+        help="LPV storage functions' basis instead of the design file's: 'paper' {1, r², r⁴} "
+        "(the paper's), 'quartic' {1, r, r², r³, r⁴} (r = ρ/ρ_a) or 'sigma' {1, σ, σ²} (σ: the "
+        "weights' tanh blend); a design that fails its certificate is refused with the numbers",
     )
     d.set_defaults(func=_design)
 

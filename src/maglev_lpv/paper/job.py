@@ -8,7 +8,6 @@ import itertools
 import logging
 import platform
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -21,9 +20,11 @@ from maglev_lpv.design.spec import DesignSpec, load_design
 from maglev_lpv.fmu_src.native.compiler import toolchain
 
 from ..api import build_fmus, design_controllers
-from .figures import SIGNALS, anti_windup_figure, fig6
+from .bases import OTHER_BASES, compare_bases
+from .figures import SIGNALS, anti_windup_figure, fig6, study_scale_figure
 from .numbers import DIRECTIONS, HIGH, NOMINAL, OPPOSING, RAMPS
 from .report import write_report
+from .studies import run_studies
 
 log = logging.getLogger(__name__)
 
@@ -46,14 +47,19 @@ AW_STEP = "step_slew_opposing"  # the 180° step whose settling the report check
 AW_FIGURE = ("step_slew_opposing", "small_slew_10deg_opposing", RAMPS[HIGH, OPPOSING])
 
 
-def _fine_step_fmus(out: Path, kind: str, scratch: Path) -> Path:
-    """The FMU folder of the step-sensitivity runs (FINE_STEP_PLATFORM): out/fmus if they are
-    native already or the host's native FMUs cannot be built, else native ones in `scratch`."""
-    host = sys.platform.startswith("linux") and platform.machine() == "x86_64"
-    if kind == "native" or not host or not toolchain(FINE_STEP_PLATFORM).available:
+def _native_fmus(out: Path, kind: str) -> Path | None:
+    """The host's native FMUs (the studies', and the step-sensitivity runs'): out/fmus if they
+    are native already, else FINE_STEP_PLATFORM ones built into out/studies/fmus; None (logged)
+    on another host or without its C compiler."""
+    if kind == "native":
         return out / "fmus"
-    build_fmus(out / "controllers", scratch, kind="native", platforms=[FINE_STEP_PLATFORM])
-    return scratch
+    host = sys.platform.startswith("linux") and platform.machine() == "x86_64"
+    if not host or not toolchain(FINE_STEP_PLATFORM).available:
+        log.warning("no native %s FMUs (another host or no C compiler)", FINE_STEP_PLATFORM)
+        return None
+    folder = out / "studies" / "fmus"
+    build_fmus(out / "controllers", folder, kind="native", platforms=[FINE_STEP_PLATFORM])
+    return folder
 
 
 @contextmanager
@@ -76,6 +82,7 @@ def run_paper(
     design: str | Path | DesignSpec | None = None,
     workers: int | None = None,
     fine_native: bool = True,
+    bases: tuple[str, ...] = OTHER_BASES,
 ) -> Path:
     """The paper job: the paper's design, FMUs, every shipped scenario, figures, report.md.
 
@@ -87,7 +94,8 @@ def run_paper(
     anything runs, named in the report; workers: processes that run the simulations
     (cosim.run.run_tasks; default one per core, 1: all in this process, as before; the results
     are the same); fine_native: the step-sensitivity runs on native FMUs where they can be
-    built (FINE_STEP_PLATFORM), False: on the job's own FMUs.
+    built (FINE_STEP_PLATFORM), False: on the job's own FMUs;
+    bases: the storage bases whose LPV designs are compared with the shipped one.
     """
     out = Path(out)
     spec = load_design(design)
@@ -99,11 +107,10 @@ def run_paper(
     with stage("design", f"design (ν = {s.nu_deg_s:g} deg/s, {s.grid_points} grid points)", stages):
         d = make_design()
         d.write(out)
-    # native FMUs for the step-sensitivity runs (removed after them, or at exit on an error)
-    scratch = tempfile.TemporaryDirectory(prefix="maglev_paper_fine_")
     with stage("FMUs", "FMUs", stages):
         build_fmus(out / "controllers", out / "fmus", kind=kind)
-        fine_fmus = _fine_step_fmus(out, kind, Path(scratch.name)) if fine_native else out / "fmus"
+        native = _native_fmus(out, kind)  # the studies', and the fine runs' where fine_native
+    fine_fmus = native if fine_native and native is not None else out / "fmus"
     runs: dict[tuple[str, str], Run] = {}
     first = [RAMPS[c, d] for d in DIRECTIONS for c in (NOMINAL, HIGH)]
     paths = sorted(
@@ -132,14 +139,21 @@ def run_paper(
         write_runs(list(runs.values()), out / "runs", csv=False)
     with stage("fine", f"paper runs again at a {FINE_STEP_S} s step", stages):
         fine_runs = list(run_tasks(fine_fmus, fine_tasks, workers))
-    scratch.cleanup()
+    summary = d.summary()
+    with stage("studies", "sensitivity studies (native FMUs, campaigns)", stages):
+        studies = run_studies(out, native)
+    with stage("bases", f"the LPV design with the bases {', '.join(bases) or '—'}", stages):
+        frozen = [row["gamma_lmi"] for row in summary.get("frozen_grid", [])] or None
+        compared = compare_bases(out / "bases", out / "controllers", native, frozen, bases)
     with stage("report", "figures and report", stages):
+        if studies is not None and studies.raw.get("scale"):
+            study_scale_figure(studies.raw["scale"], out)
         for direction in DIRECTIONS:
             for signal in SIGNALS:
                 fig6(runs, out, direction, signal)
         anti_windup_figure(runs, out, list(AW_FIGURE), AW_SUFFIX)
         report = write_report(
-            out, runs, stages, d.summary(), fine_runs, (AW_STEP, AW_SUFFIX), label=label
+            out, runs, stages, summary, fine_runs, (AW_STEP, AW_SUFFIX), label, studies, compared
         )
     log.info("report: %s", report)
     return report
