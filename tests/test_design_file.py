@@ -37,6 +37,7 @@ from maglev_lpv.errors import ParameterError, SynthesisError
 from maglev_lpv.fmu_src.native.generate import c_double, model_data, native_model_description
 from maglev_lpv.fmu_src.specs import fmu_specs
 from maglev_lpv.interface import FMU_MODELS, PLANT_FMU
+from maglev_lpv.paper.report import _design_file_section
 
 PAPER = tomllib.loads(PAPER_FILE.read_text())
 SOURCE = "lab.toml"
@@ -261,6 +262,10 @@ def test_the_paper_design_carries_paper_toml(designed):
     for model in FMU_MODELS:
         with zipfile.ZipFile(designed / "fmus" / f"{model}.fmu") as zf:
             assert zf.read("resources/design.toml") == text
+    section = _design_file_section(summary)
+    assert f"`{f['file']}`" in section[2] and section[2].endswith("Every value is the paper's.")
+    lpv_row = next(line for line in section if line.startswith("| lpv |"))
+    assert ("FAIL" in lpv_row.split("|")[2]) == (not rows["lpv"]["pm_pass"])
 
 
 def heavier(tmp_path: Path, J: float) -> Path:
@@ -330,7 +335,6 @@ def test_the_6u_example_designs_certifies_and_runs_the_paper_scenarios(tmp_path)
     paper's ramp scenarios run on it, and the report section names it with the values that
     differ from the paper's."""
     from maglev_lpv.paper.numbers import RAMPS
-    from maglev_lpv.paper.report import _design_file_section
 
     d = maglev_lpv.design_controllers(design="6u_example")
     example = read_design("6u_example")
@@ -338,7 +342,7 @@ def test_the_6u_example_designs_certifies_and_runs_the_paper_scenarios(tmp_path)
     assert d.plant.J == example.plant["J"] and d.plant.tau_max == example.plant["tau_max"]
     summary = d.summary()
     d.write(tmp_path)
-    fmus = maglev_lpv.build_fmus(tmp_path / "controllers", tmp_path / "fmus", "native")
+    fmus = maglev_lpv.build_fmus(tmp_path / "controllers", tmp_path / "fmus", "native", ["linux64"])
     with zipfile.ZipFile(fmus[PLANT_FMU]) as zf:
         assert zf.read("resources/design.toml").decode() == example.text
     with CoSimulation(tmp_path / "fmus") as sim:

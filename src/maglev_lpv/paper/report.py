@@ -150,7 +150,7 @@ def _design_file_section(summary: dict) -> list[str]:
             "Margin requirements of the design file (reported, not enforced; the LPV "
             "controller's smallest margins over the dense ρ grid):",
             "",
-            *markdown_table(["controller", "phase margin", "|gain margin|"], rows),
+            *markdown_table(["controller", "phase margin", "gain margin (magnitude)"], rows),
             "",
         ]
     return lines
