@@ -200,6 +200,7 @@ def test_simulate_command_writes_csv_and_metrics(fmus, tmp_path, capsys):
         prov = e["provenance"]
         assert set(prov) == {
             "scenario_sha256",
+            "design_sha256",
             "fmu_sha256",
             "fmu_kind",
             "maglev_lpv",
@@ -208,6 +209,7 @@ def test_simulate_command_writes_csv_and_metrics(fmus, tmp_path, capsys):
         }
         assert prov["environment"] == environment()
         assert prov["fmu_kind"] == "pythonfmu"
+        assert prov["design_sha256"] is None  # the test controllers come without a design file
         assert prov["scenario_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
         assert set(prov["fmu_sha256"]) == {
             "SlewReference",
