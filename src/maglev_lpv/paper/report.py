@@ -13,6 +13,7 @@ from pathlib import Path
 from maglev_lpv.cosim.fmi import parameter_starts
 from maglev_lpv.cosim.run import Run
 from maglev_lpv.cosim.scenario import SCENARIO_DIR
+from maglev_lpv.design.designfile import DESIGN_DIR
 from maglev_lpv.design.plant import NOMINAL_PLANT
 from maglev_lpv.design.settings import PAPER_DESIGN
 
@@ -370,7 +371,8 @@ def write_report(
     option = "" if kind == "pythonfmu" else f" --kind {kind}"
     design_file = summary.get("design_file") or {}
     if design_file.get("name") not in (None, "paper"):
-        option += f" --design {design_file['file']}"
+        shipped = Path(design_file["file"]).parent == DESIGN_DIR  # by its name
+        option += f" --design {design_file['name'] if shipped else design_file['file']}"
     lines = [
         "# The paper's controller evaluation, reproduced",
         "",
