@@ -15,6 +15,7 @@ from pathlib import Path
 from maglev_lpv.cosim.fmi import parameter_starts
 from maglev_lpv.cosim.run import Run
 from maglev_lpv.cosim.scenario import SCENARIO_DIR
+from maglev_lpv.design.designfile import DESIGN_DIR
 from maglev_lpv.design.plant import NOMINAL_PLANT
 from maglev_lpv.design.settings import PAPER_DESIGN
 
@@ -155,7 +156,7 @@ def _design_file_section(summary: dict) -> list[str]:
             "Margin requirements of the design file (reported, not enforced; the LPV "
             "controller's smallest margins over the dense ρ grid):",
             "",
-            *markdown_table(["controller", "phase margin", "|gain margin|"], rows),
+            *markdown_table(["controller", "phase margin", "gain margin (magnitude)"], rows),
             "",
         ]
     return lines
@@ -496,7 +497,8 @@ def write_report(
     option = "" if kind == "pythonfmu" else f" --kind {kind}"
     design_file = summary.get("design_file") or {}
     if design_file.get("name") not in (None, "paper"):
-        option += f" --design {design_file['file']}"
+        shipped = Path(design_file["file"]).parent == DESIGN_DIR  # by its name
+        option += f" --design {design_file['name'] if shipped else design_file['file']}"
     csv_path = write_metrics_csv([*runs.values(), *fine_runs], out / "runs" / "metrics.csv")
     # the shipped design's basis beside the others, when any is compared with it
     compared = [shipped_result(summary, runs), *bases] if bases and summary.get("lpv") else []
