@@ -2,9 +2,12 @@
 process, in task order, each logged once by the caller's process."""
 
 import dataclasses
-import logging
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
 
-import numpy as np
 import pytest
 
 from maglev_lpv.cosim.run import run_tasks
@@ -36,21 +39,49 @@ def tasks():
     return [(a, "lpv"), (b, "switching"), (a, "hinf_pointing"), (b, "lpv"), (a, "switching")]
 
 
-def test_workers_give_the_runs_of_one_process_in_task_order(built, caplog):
-    folder = built.folder
-    with caplog.at_level(logging.INFO, logger="maglev_lpv"):
-        one = list(run_tasks(folder, tasks(), workers=1))
-        two = list(run_tasks(folder, tasks(), workers=2))
-    assert "5 runs on 2 worker processes" in caplog.text
-    assert [(r.scenario.name, r.controller) for r in two] == [(s.name, c) for s, c in tasks()]
-    for a, b in zip(one, two, strict=True):
-        np.testing.assert_array_equal(a.trajectory.as_array(), b.trajectory.as_array())
-        assert a.metrics == b.metrics and a.tables == b.tables
-    records = [r for r in caplog.records if getattr(r, "run", None)]
-    assert len(records) == 10  # each run logged once, by this process
-    assert (
-        records[5].run == "ramp @ 0.1 s / lpv" and records[6].run == "ramp_high @ 0.1 s / switching"
+# run in a fresh interpreter: run_tasks forks only a thread-free process (as the paper job's
+# is), and earlier tests of the same pytest worker may have left threads (Dask's, fmpy's)
+WORKERS_CHECK = """
+import json, logging, sys
+import numpy as np
+from maglev_lpv.cosim.run import run_tasks
+from test_cosim_workers import tasks
+
+records = []
+handler = logging.Handler()
+handler.emit = records.append
+logging.getLogger("maglev_lpv").addHandler(handler)
+logging.getLogger("maglev_lpv").setLevel(logging.INFO)
+one = list(run_tasks(sys.argv[1], tasks(), workers=1))
+two = list(run_tasks(sys.argv[1], tasks(), workers=2))
+runs = [r for r in records if getattr(r, "run", None)]
+print(json.dumps({
+    "messages": [r.getMessage() for r in records],
+    "order": [[r.scenario.name, r.controller] for r in two],
+    "same": [bool(np.array_equal(a.trajectory.as_array(), b.trajectory.as_array())
+                  and a.metrics == b.metrics and a.tables == b.tables)
+             for a, b in zip(one, two, strict=True)],
+    "logged": [r.run for r in runs],
+}))
+"""
+
+
+def test_workers_give_the_runs_of_one_process_in_task_order(built):
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent)}
+    done = subprocess.run(
+        [sys.executable, "-c", WORKERS_CHECK, str(built.folder)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+        check=True,
     )
+    got = json.loads(done.stdout.strip().splitlines()[-1])
+    assert "5 runs on 2 worker processes" in got["messages"]
+    assert got["order"] == [[s.name, c] for s, c in tasks()]
+    assert got["same"] == [True] * 5
+    assert len(got["logged"]) == 10  # each run logged once, by the calling process
+    assert got["logged"][5:7] == ["ramp @ 0.1 s / lpv", "ramp_high @ 0.1 s / switching"]
 
 
 def test_a_failing_run_in_a_worker_is_raised_here(built):
