@@ -58,6 +58,15 @@ def _refuse(path: Path, why: str) -> FmuError:
     return FmuError(f"{path}: not a usable FMU ({why}): rebuild it with `maglev-lpv build-fmus`")
 
 
+def archive_resource_json(path: Path, name: str) -> dict | None:
+    """The JSON file resources/<name> inside the FMU archive `path` (None if it has none)."""
+    with zipfile.ZipFile(path) as archive:
+        try:
+            return json.loads(archive.read(f"resources/{name}"))
+        except KeyError:
+            return None
+
+
 def check_archive(path: Path) -> None:
     """FmuError (one line naming `path`) unless the FMU archive is safe to unpack and read:
     a zip whose entries are relative paths inside it (no absolute path, no '..', no symlink),

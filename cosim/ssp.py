@@ -29,7 +29,7 @@ from fmpy import read_model_description
 from maglev_lpv.errors import FmuError, ParameterError
 from maglev_lpv.interface import CONTROLLER_FMUS
 
-from .fmi import check_archive
+from .fmi import archive_resource_json, check_archive
 from .scenario import Scenario
 from .topology import CONNECTIONS, PLANT, SIGNALS, component_models, scenario_parameters
 from .trajectory import Trajectory
@@ -115,7 +115,8 @@ def export_ssp(scenario: Scenario, fmus: Path, out: Path, controller: str | None
     """Write the closed loop of `controller` (default: the scenario's first) as an SSP archive.
 
     `fmus`: folder with the built .fmu files; parameter values [SI] from the scenario
-    (cosim.topology.scenario_parameters). Returns the archive path.
+    (cosim.topology.scenario_parameters), the plant constants it does not set from the plant
+    FMU (the design's). Returns the archive path.
     """
     controller = controller or scenario.controllers[0]
     if controller not in CONTROLLER_FMUS:
@@ -128,6 +129,9 @@ def export_ssp(scenario: Scenario, fmus: Path, out: Path, controller: str | None
         if not path.is_file():
             raise FmuError(f"FMU not found: {path} (run `maglev-lpv build-fmus`)")
         check_archive(path)  # what the SSP packs must be safe for its importers to unpack
+    # the plant constants the scenario does not set are the plant FMU's (the design's), as in
+    # the runs of cosim.run
+    scenario = scenario.on_plant(archive_resource_json(paths[PLANT], "parameters.json") or {})
     descriptions = {c: read_model_description(str(p)) for c, p in paths.items()}
     variables = {c: {v.name: v for v in md.modelVariables} for c, md in descriptions.items()}
     values = scenario_parameters(scenario, controller)

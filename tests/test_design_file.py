@@ -10,6 +10,7 @@ import math
 import tomllib
 import zipfile
 from pathlib import Path
+from xml.etree import ElementTree
 
 import numpy as np
 import pytest
@@ -20,6 +21,7 @@ from maglev_lpv.cosim.inprocess import SampledController, simulate_inprocess
 from maglev_lpv.cosim.master import CoSimulation
 from maglev_lpv.cosim.run import run_one
 from maglev_lpv.cosim.scenario import resolve_scenario
+from maglev_lpv.cosim.ssp import export_ssp
 from maglev_lpv.design.designfile import (
     DESIGN_DIR,
     PAPER_FILE,
@@ -314,6 +316,16 @@ def test_a_changed_J_changes_the_controller_and_the_plant_fmu(tmp_path):
     theirs = simulate_inprocess(scenario, SampledController(table, scenario.step))
     gap = np.max(np.abs(run.trajectory.theta - ours.theta))
     assert gap < 1e-3 * np.max(np.abs(ours.theta - theirs.theta))
+
+    # the SSP of the same FMUs sets the designed plant's J, not the paper's
+    ssp = export_ssp(scenario, tmp_path / "fmus", tmp_path / "loop.ssp", "hinf_pointing")
+    with zipfile.ZipFile(ssp) as zf:
+        ssv = ElementTree.fromstring(zf.read("resources/plant.ssv"))
+    values = {
+        p.get("name"): float(p[0].get("value"))
+        for p in ssv.iter("{http://ssp-standard.org/SSP1/SystemStructureParameterValues}Parameter")
+    }
+    assert values["J"] == J
 
 
 def test_a_scenario_on_a_designed_plant_keeps_its_own_keys_and_fingerprint():
