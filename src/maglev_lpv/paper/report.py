@@ -119,7 +119,7 @@ def _design_file_section(summary: dict) -> list[str]:
     """The design file (name, SHA-256), its values beside the paper's and the margin
     requirements, pass or fail (design.summary's design_file and margin_requirements)."""
     f = summary.get("design_file")
-    lines = ["## The design file", ""]
+    lines = ["### The design file", ""]
     if not f:
         lines += ["The design was given as Python objects, not as a design file.", ""]
     else:
