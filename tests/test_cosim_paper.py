@@ -215,7 +215,11 @@ def test_run_paper_whole_chain(tmp_path, caplog):
     FMUs: the chain is the same for both kinds, and the pythonfmu FMUs' 68 runs took about
     170 s on 2 busy cores; test_native_agreement runs every shipped scenario through both."""
     with caplog.at_level("INFO", logger="maglev_lpv"):
-        report = run_paper(tmp_path, make_design=FakeDesign, kind="native", bases=())
+        # linux64 only: the Zig cross-builds are test_native_cross's (about 20 s quiet here,
+        # minutes when the suite loads both cores)
+        report = run_paper(
+            tmp_path, make_design=FakeDesign, kind="native", bases=(), platforms=["linux64"]
+        )
     assert "== FMUs: done in" in caplog.text and "[paper_ramp_1p6] switching:" in caplog.text
     entries = json.loads((tmp_path / "runs" / "metrics.json").read_text())
     shipped = sorted(SCENARIO_DIR.glob("*.toml"))

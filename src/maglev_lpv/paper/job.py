@@ -9,7 +9,7 @@ import logging
 import platform
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -83,6 +83,7 @@ def run_paper(
     workers: int | None = None,
     fine_native: bool = True,
     bases: tuple[str, ...] = OTHER_BASES,
+    platforms: Sequence[str] | None = None,
 ) -> Path:
     """The paper job: the paper's design, FMUs, every shipped scenario, figures, report.md.
 
@@ -95,7 +96,8 @@ def run_paper(
     (cosim.run.run_tasks; default one per core, 1: all in this process, as before; the results
     are the same); fine_native: the step-sensitivity runs on native FMUs where they can be
     built (FINE_STEP_PLATFORM), False: on the job's own FMUs;
-    bases: the storage bases whose LPV designs are compared with the shipped one.
+    bases: the storage bases whose LPV designs are compared with the shipped one; platforms:
+    with kind "native", the binaries to build (default every platform with a compiler).
     """
     out = Path(out)
     spec = load_design(design)
@@ -108,7 +110,7 @@ def run_paper(
         d = make_design()
         d.write(out)
     with stage("FMUs", "FMUs", stages):
-        build_fmus(out / "controllers", out / "fmus", kind=kind)
+        build_fmus(out / "controllers", out / "fmus", kind=kind, platforms=platforms)
         native = _native_fmus(out, kind)  # the studies', and the fine runs' where fine_native
     fine_fmus = native if fine_native and native is not None else out / "fmus"
     runs: dict[tuple[str, str], Run] = {}
