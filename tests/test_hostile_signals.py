@@ -179,3 +179,24 @@ def test_a_signal_after_the_work_ends_with_one_line_and_the_output_whole(built, 
         err = proc.communicate(timeout=TIMEOUT_S)[1]
         check_stopped(proc, signum, err, (name, i, signum, offset, ending))
         assert whole(name, out), (name, i)
+
+
+def test_a_signal_deferred_by_an_import_at_the_very_end_is_not_lost_nor_a_sigalrm_death():
+    """A signal deferred during an import (re-delivered by SIGALRM) that is still pending when
+    the program exits: its one line and 128 + signum, not a silent exit 0 or a death by
+    SIGALRM in the interpreter's teardown (seen once in the whole suite as exit -14)."""
+    code = (
+        "import signal, time\n"
+        "from maglev_lpv import cli\n"
+        "cli.hold_signals()\n"
+        "cli._Stop.working = False\n"
+        "cli._Stop.deferred = signal.SIGTERM\n"
+        "signal.setitimer(signal.ITIMER_REAL, 0.05)\n"
+        "cli._ignore_from_here()\n"
+        "time.sleep(0.3)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=TIMEOUT_S
+    )
+    assert done.returncode == 128 + signal.SIGTERM, (done.returncode, done.stderr)
+    assert done.stderr.strip().splitlines() == ["maglev-lpv: stopped by SIGTERM as it exited"]

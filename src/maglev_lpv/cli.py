@@ -341,9 +341,14 @@ def _os_failure(exc: BaseException) -> str | None:
 def _ignore_from_here() -> None:
     """The program's last atexit hook: SIGINT/SIGTERM ignored for the interpreter's teardown
     (it resets a Python handler to the default, and a signal then killed the process; an
-    ignored one it leaves alone). Until here _Stop.handler reports a signal with one line."""
-    for signum in STOP_SIGNALS:
+    ignored one it leaves alone), and SIGALRM's re-delivery of a signal deferred during an
+    import cancelled (it killed the process by SIGALRM there); a signal still deferred ends it
+    with its line. Until here _Stop.handler reports a signal with one line."""
+    signal.setitimer(signal.ITIMER_REAL, 0)  # no deferred delivery into the teardown
+    for signum in (*STOP_SIGNALS, signal.SIGALRM):
         signal.signal(signum, signal.SIG_IGN)
+    if _Stop.deferred is not None:  # it came during an import at the very end
+        _Stop.exit(_Stop.deferred, "as it exited")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -409,8 +414,12 @@ def main(argv: list[str] | None = None) -> int:
         return 128 + signum
     finally:
         if main_thread and not program:
+            signal.setitimer(signal.ITIMER_REAL, 0)
             for signum, before in previous.items():
                 signal.signal(signum, signal.SIG_DFL if before is None else before)
+            deferred, _Stop.deferred = _Stop.deferred, None
+            if deferred is not None:  # a signal deferred during an import: the caller's now
+                signal.raise_signal(deferred)
 
 
 if __name__ == "__main__":
