@@ -285,6 +285,7 @@ class _Stop:
     command = "maglev-lpv"
     working = True
     deferred: int | None = None
+    received: int | None = None  # the signal raised into the work (a library may rewrap it)
     DEFER_S = 0.05
 
     @classmethod
@@ -295,6 +296,7 @@ class _Stop:
             cls.deferred = signum
             signal.setitimer(signal.ITIMER_REAL, cls.DEFER_S)
             return
+        cls.received = signum
         if signum == signal.SIGINT:
             raise KeyboardInterrupt
         raise Interrupted(signum, "terminated")
@@ -366,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
     held = (*STOP_SIGNALS, signal.SIGALRM)
     previous = {s: signal.getsignal(s) for s in held} if main_thread else {}
     if main_thread:
-        _Stop.working = True
+        _Stop.working, _Stop.received = True, None
         hold_signals()
         if program:  # runs after the atexit hooks of what the command imported (LIFO)
             atexit.register(_ignore_from_here)
@@ -403,6 +405,17 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
             return 1
+        except Exception as exc:
+            _Stop.working = False
+            signum = _Stop.received
+            if signum is None:
+                raise
+            # the interrupt raised inside a library (an FMU's instantiation, for instance)
+            # came back as that library's error: it is still the signal that stopped us
+            name = signal.Signals(signum).name
+            why = next(iter(str(exc).splitlines()), type(exc).__name__)
+            print(f"maglev-lpv {args.command}: stopped by {name} ({why})", file=sys.stderr)
+            return 128 + signum
         finally:
             _Stop.working = False
             log.removeHandler(handler)
