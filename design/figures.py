@@ -12,6 +12,7 @@ render:            draw a list of such figures, in two processes where fork is a
 
 from __future__ import annotations
 
+import functools
 import math
 import multiprocessing
 import threading
@@ -289,6 +290,14 @@ def plot_gamma_lpv(
 
 
 Job = Callable[[], Path]  # one figure: draws, saves and returns its PNG path
+
+
+def job_path(job: functools.partial) -> Path:
+    """The PNG path a figure job (a functools.partial of a plot function) writes."""
+    paths = [a for a in (*job.args, *job.keywords.values()) if isinstance(a, Path)]
+    if len(paths) != 1:
+        raise ValueError(f"figure job {job.func.__name__}: expected one Path argument")
+    return paths[0]
 
 
 def _draw_next(jobs: Sequence[Job], counter: Any) -> dict[int, Path]:

@@ -23,7 +23,7 @@ from maglev_lpv.errors import SynthesisError
 
 from .analysis import loop_margins
 from .artifacts import ControllerTable
-from .background import Background
+from .background import Background, can_fork
 from .certificate import Certificate, certify
 from .genplant import GenPlant, Scaling, generalized_plant
 from .hinf import STORAGE_BOUND, closed_loop, design_scaling, hinf_norm
@@ -285,6 +285,7 @@ class CertifiedLpv:
     design: LpvDesign
     certificate: Certificate
     dense: DenseChecks
+    drawn: dict[str, bytes] = field(default_factory=dict, repr=False)  # see checked_lpv
 
     @property
     def table(self) -> ControllerTable:
@@ -305,12 +306,15 @@ def checked_lpv(
     settings: DesignSettings = PAPER_DESIGN,
     frozen_gamma: np.ndarray | Callable[[], np.ndarray] | None = None,
     parallel: bool = True,
+    draw: Callable[[LpvDesign, DenseChecks], dict[str, bytes]] | None = None,
 ) -> CertifiedLpv:
     """LPV synthesis with settings.basis, its certificate and dense checks, whether or not they
     pass (`check_failure` says; certified_lpv refuses). frozen_gamma: the frozen LTI optima on
     the synthesis grid, if known (or a function that returns them: synthesize_lpv). parallel:
     the dense checks run in a forked child while this process certifies (design.background;
-    the results are the same)."""
+    the results are the same). draw: figures that need no certificate (file name → PNG bytes,
+    from the design and its dense checks), drawn in that child after the checks, while the
+    certificate still runs; kept as `drawn` (only when the child is forked)."""
     d = synthesize_lpv(
         plant,
         weights,
@@ -324,7 +328,15 @@ def checked_lpv(
         frozen_gamma=frozen_gamma,
     )
     dense = np.linspace(weights.rho_p, weights.rho_a, settings.check_points)
-    beside = Background(lambda: dense_checks(plant, weights, d.table, dense), fork=parallel)
+    draw = draw if parallel and can_fork() else None
+
+    def checks_and_figures() -> tuple[DenseChecks, float, dict[str, bytes]]:
+        t0 = time.perf_counter()
+        checks = dense_checks(plant, weights, d.table, dense)
+        seconds = time.perf_counter() - t0
+        return checks, seconds, draw(d, checks) if draw else {}
+
+    beside = Background(checks_and_figures, fork=parallel)
     t1 = time.perf_counter()
     cert_rho = certificate_grid(d.rho_grid)
     cert = certify_design(plant, weights, d, rho=cert_rho)
@@ -339,8 +351,7 @@ def checked_lpv(
         d.times["certificate_s"],
     )
 
-    checks = beside.result()
-    d.times["dense_checks_s"] = beside.seconds
+    checks, d.times["dense_checks_s"], drawn = beside.result()
     log.info(
         "LPV: dense grid (%d points): max frozen ‖F_l‖∞ = %.4g, min PM = %.2f°, "
         "min |GM| = %.2f dB (%.1f s%s)",
@@ -351,7 +362,7 @@ def checked_lpv(
         d.times["dense_checks_s"],
         ", beside the certificate" if beside.forked else "",
     )
-    return CertifiedLpv(d, cert, checks)
+    return CertifiedLpv(d, cert, checks, drawn)
 
 
 def check_failure(c: CertifiedLpv, settings: DesignSettings = PAPER_DESIGN) -> str | None:
@@ -376,15 +387,16 @@ def certified_lpv(
     settings: DesignSettings = PAPER_DESIGN,
     frozen_gamma: np.ndarray | Callable[[], np.ndarray] | None = None,
     parallel: bool = True,
+    draw: Callable[[LpvDesign, DenseChecks], dict[str, bytes]] | None = None,
 ) -> CertifiedLpv:
     """LPV synthesis, certificate and dense checks; raises SynthesisError unless all pass.
 
     A controller table is returned only if the rate-bounded certificate (on the synthesis grid
     and its midpoints, of the table as shipped) and every frozen H∞ norm on
     settings.check_points evenly spaced ρ stay within settings.check_tolerance·γ and every frozen
-    closed loop is stable. frozen_gamma, parallel: as in checked_lpv.
+    closed loop is stable. frozen_gamma, parallel, draw: as in checked_lpv.
     """
-    c = checked_lpv(plant, weights, settings, frozen_gamma, parallel)
+    c = checked_lpv(plant, weights, settings, frozen_gamma, parallel, draw)
     failure = check_failure(c, settings)
     if failure:
         raise SynthesisError(failure)

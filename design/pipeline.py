@@ -14,9 +14,11 @@ slewing). It is documentary only: a one-entry table is the same controller at ev
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import math
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,7 +35,7 @@ from .artifacts import ControllerTable
 from .background import Background
 from .designfile import DESIGN_FILE_NAME, DesignFile
 from .hinf import SS, LtiDesign, slycot_hinfsyn, synthesize_lti
-from .lpv import CertifiedLpv, certified_lpv
+from .lpv import CertifiedLpv, DenseChecks, LpvDesign, certified_lpv
 from .plant import NOMINAL_PLANT, MagLevPlant, require
 from .settings import BASES, PAPER_DESIGN, DesignSettings
 from .summary import design_summary, write_summary
@@ -88,6 +90,9 @@ class Design:
     times: dict[str, float] = field(default_factory=dict)
     design_file: DesignFile | None = None  # the file plant, weights and settings came from
     overrides: dict[str, object] = field(default_factory=dict)  # settings not the file's
+    # the figure inputs (`_figure_inputs`) for which lpv.drawn holds figures drawn beside the
+    # certificate: a Design changed afterwards draws them again
+    drawn_for: tuple[int, ...] = field(default=(), repr=False, compare=False)
 
     @property
     def controllers(self) -> dict[str, ControllerTable]:
@@ -125,11 +130,35 @@ class Design:
         return path
 
     def figures(self, folder: Path) -> list[Path]:
-        """The design figures (PNG) in `folder`."""
-        return figures.render(self.figure_jobs(folder))
+        """The design figures (PNG) in `folder`: those drawn beside the certificate are written,
+        the others drawn now."""
+        folder = Path(folder)
+        fresh = self.lpv is not None and self.drawn_for == self._figure_inputs()
+        drawn = self.lpv.drawn if fresh else {}
+        jobs = self.figure_jobs(folder)
+        todo = [job for job in jobs if figures.job_path(job).name not in drawn]
+        folder.mkdir(parents=True, exist_ok=True)
+        for name, png in drawn.items():
+            (folder / name).write_bytes(png)
+        done = dict(zip(map(id, todo), figures.render(todo), strict=True))
+        return [done.get(id(job), folder / figures.job_path(job).name) for job in jobs]
+
+    def _figure_inputs(self) -> tuple[int, ...]:
+        parts = (self.plant, self.weights, self.settings, self.lti, self.frozen_grid, self.lpv)
+        return tuple(map(id, parts))
+
+    def draw_beside(self, d: LpvDesign, dense: DenseChecks) -> dict[str, bytes]:
+        """The figures of this design with the LPV design `d` and its dense checks that need no
+        certificate (file name → PNG bytes), one after the other (run_design calls it in the
+        child that ran the dense checks while this process certifies)."""
+        lpv = CertifiedLpv(d, None, dense)  # type: ignore[arg-type]  (no certificate yet)
+        with tempfile.TemporaryDirectory(prefix="maglev_figures_") as tmp:
+            jobs = dataclasses.replace(self, lpv=lpv).figure_jobs(Path(tmp))
+            return {p.name: p.read_bytes() for p in (job() for job in jobs)}
 
     def figure_jobs(self, folder: Path) -> list[figures.Job]:
-        """One job per design figure in `folder` (figures.render draws them)."""
+        """One job per design figure in `folder` (figures.render draws them); without the
+        certificate's figure if the LPV design has no certificate yet."""
         w, lti, folder = self.weights, self.lti, Path(folder)
         lti_loops = [(n, r.design.K, r.point) for n, r in lti.items()]
         jobs = [
@@ -177,7 +206,7 @@ def lpv_figure_jobs(
     """The jobs of lpv_figures (figures.render draws them)."""
     d, dense, deg = lpv.design, lpv.dense, np.degrees
     pick = [weights.rho_p, 0.5 * np.pi, weights.rho_a]
-    return [
+    jobs = [
         functools.partial(
             figures.margins_vs_rho,
             deg(dense.rho),
@@ -194,17 +223,21 @@ def lpv_figure_jobs(
                 for r in (weights.rho_p, weights.rho_a)
             ],
         ),
-        functools.partial(
-            figures.plot_gamma_lpv,
-            deg(d.rho_grid),
-            d.frozen_gamma,
-            deg(dense.rho),
-            dense.frozen_hinf,
-            d.gamma,
-            lpv.certificate.gamma,
-            folder / "lpv_gamma.png",
-        ),
     ]
+    if lpv.certificate is not None:
+        jobs.append(
+            functools.partial(
+                figures.plot_gamma_lpv,
+                deg(d.rho_grid),
+                d.frozen_gamma,
+                deg(dense.rho),
+                dense.frozen_hinf,
+                d.gamma,
+                lpv.certificate.gamma,
+                folder / "lpv_gamma.png",
+            )
+        )
+    return jobs
 
 
 def _timed_slycot(plant: MagLevPlant, point: DesignPoint) -> tuple[float, SS, float]:
@@ -361,6 +394,12 @@ def run_design(
         log.info("== frozen_grid: %.2f s%s", grid_job.seconds, beside)
         return rows
 
+    def provisional(rows: list[dict]) -> Design:
+        """The design before its LPV result is known."""
+        return Design(
+            plant, weights, settings, lti, rows, None, times, design_file, dict(overrides or {})
+        )
+
     certified = None
     if lpv:
         t0 = time.perf_counter()
@@ -371,12 +410,15 @@ def run_design(
             settings.grid_points,
         )
         try:
+            # the frozen grid is known by the time the figures are drawn (synthesize_lpv
+            # takes the frozen optima before the certificate starts)
             certified = certified_lpv(
                 plant,
                 weights,
                 settings,
                 frozen_gamma=lambda: np.array([row["gamma_lmi"] for row in grid()]),
                 parallel=parallel,
+                draw=lambda d, dense: provisional(grid()).draw_beside(d, dense),
             )
         except SynthesisError as e:
             raise SynthesisError(f"{where}LPV synthesis between the design points: {e}") from e
@@ -384,6 +426,6 @@ def run_design(
     rows = grid()
     times["total"] = time.perf_counter() - t_start
     log.info("== design done in %.2f s", times["total"])
-    return Design(
-        plant, weights, settings, lti, rows, certified, times, design_file, dict(overrides or {})
-    )
+    design = dataclasses.replace(provisional(rows), lpv=certified, times=times)
+    design.drawn_for = design._figure_inputs()
+    return design

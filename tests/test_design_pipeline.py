@@ -4,6 +4,8 @@ import dataclasses
 import functools
 import json
 import os
+from pathlib import Path
+from types import SimpleNamespace
 
 import control as ct
 import numpy as np
@@ -13,7 +15,8 @@ import maglev_lpv
 from maglev_lpv.design import figures
 from maglev_lpv.design.analysis import feedback_poles
 from maglev_lpv.design.artifacts import SCHEMA, read_controller
-from maglev_lpv.design.pipeline import run_design
+from maglev_lpv.design.background import can_fork
+from maglev_lpv.design.pipeline import Design, run_design
 from maglev_lpv.design.plant import NOMINAL_PLANT
 from maglev_lpv.design.settings import PAPER_DESIGN
 from maglev_lpv.design.weights import paper_weights
@@ -167,18 +170,51 @@ def _without_times(x):
 
 @pytest.mark.slow
 def test_forked_steps_give_the_one_process_design(tmp_path):
-    """run_design with the frozen grid and the dense checks in forked children (parallel, the
-    default) writes the controllers and summary of the one-process run, bit for bit."""
+    """run_design with the frozen grid, the dense checks and the figures that need no
+    certificate in forked children (parallel, the default) writes the controllers, figures and
+    summary of the one-process run, bit for bit."""
     settings = dataclasses.replace(PAPER_DESIGN, check_points=40)
-    outs = {}
+    outs, drawn = {}, {}
     for parallel in (True, False):
         design = run_design(settings=settings, parallel=parallel)
+        drawn[parallel] = sorted(design.lpv.drawn)
         outs[parallel] = tmp_path / str(parallel)
-        for name, table in design.controllers.items():
-            table.write(outs[parallel] / f"{name}.json")
-        outs[parallel, "summary"] = _without_times(design.summary())
-    for name in ("hinf_pointing", "hinf_slewing", "lpv"):
-        assert (outs[True] / f"{name}.json").read_bytes() == (
-            outs[False] / f"{name}.json"
-        ).read_bytes()
-    assert outs[True, "summary"] == outs[False, "summary"]
+        design.write(outs[parallel])
+    if can_fork():
+        assert "lpv_margins.png" in drawn[True] and "lpv_gamma.png" not in drawn[True]
+    assert drawn[False] == []
+    files, other = (
+        sorted(p.relative_to(outs[k]) for p in outs[k].rglob("*") if p.is_file())
+        for k in (True, False)
+    )
+    assert files == other
+    assert sum(f.suffix == ".png" for f in files) == 8
+    for f in files:
+        if f.name == "summary.json":
+            a, b = (_without_times(json.loads((outs[p] / f).read_text())) for p in (True, False))
+            assert a == b
+        else:
+            assert (outs[True] / f).read_bytes() == (outs[False] / f).read_bytes(), f
+
+
+def _png(path: Path) -> Path:
+    path.write_bytes(b"drawn now")
+    return path
+
+
+def test_figures_drawn_beside_the_certificate_are_used_only_for_their_design(tmp_path, monkeypatch):
+    def jobs(self, folder):
+        return [functools.partial(_png, Path(folder) / f"{n}.png") for n in ("a", "b")]
+
+    monkeypatch.setattr(Design, "figure_jobs", jobs)
+    lpv = SimpleNamespace(drawn={"a.png": b"drawn beside"})
+    design = Design(NOMINAL_PLANT, paper_weights(), PAPER_DESIGN, {}, [], lpv)
+    design.drawn_for = design._figure_inputs()
+    paths = design.figures(tmp_path / "same")
+    assert paths == [tmp_path / "same" / "a.png", tmp_path / "same" / "b.png"]
+    assert [p.read_bytes() for p in paths] == [b"drawn beside", b"drawn now"]
+    changed = dataclasses.replace(design, lti={"other": None})
+    for drawn_for in ((), design.drawn_for):  # never recorded, or recorded for `design`
+        changed.drawn_for = drawn_for
+        paths = changed.figures(tmp_path / str(len(drawn_for)))
+        assert [p.read_bytes() for p in paths] == [b"drawn now"] * 2
