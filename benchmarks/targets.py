@@ -2,10 +2,11 @@
 
 - `maglev-lpv design --out D` as a process, against the same design with the independent steps
   one after the other in one process (run_design(parallel=False): the code path before the
-  frozen grid and the dense checks ran beside the synthesis and the certificate), alternately.
+  frozen grid, the dense checks and the figures ran beside the synthesis and the certificate)
+  and the certificate SDP posed as before (`certificate_before`), alternately.
   Target ≤ TARGET_DESIGN_S with the certificate guarantee (proved bound ≤ 1.05 γ, checked here).
 - `maglev-lpv paper` (run_paper) with pythonfmu FMUs and with --kind native, against
-  run_paper(workers=1) with the one-process design (everything one after the other, as before);
+  run_paper(workers=1) with that baseline design (everything one after the other, as before);
   the two must give the same controllers and the same metrics (every metrics.json entry but its
   provenance, which holds the UTC time and the BLAS thread count), and the same table of the
   step-sensitivity runs in report.md (those run on native FMUs now: fine_native). Targets
@@ -18,6 +19,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import inspect
 import json
@@ -27,7 +29,7 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -39,11 +41,32 @@ TARGET_SIMULATE_RTF = 2000.0
 RAMP_STEP_S = 0.01
 BASELINE_DESIGN = (
     "import sys; from pathlib import Path; from maglev_lpv.design.pipeline import run_design; "
-    "run_design(parallel=False).write(Path(sys.argv[1]))"
+    "from benchmarks.targets import certificate_before\n"
+    "with certificate_before(): run_design(parallel=False).write(Path(sys.argv[1]))"
 )
 SIMULATE_IMPORTS = (
     "import maglev_lpv.cli, maglev_lpv.api, maglev_lpv.cosim.run, maglev_lpv.cosim.scenario"
 )
+
+
+@contextlib.contextmanager
+def certificate_before() -> Iterator[None]:
+    """The certificate SDP as it was posed before: P̃ ⪯ 1e6·I at every node from the start and
+    Clarabel's equilibration on (71 instead of 40 iterations on the paper's design)."""
+    from maglev_lpv.design import certificate
+
+    saved = certificate.SOLVER_OPTIONS, certificate.BrlSdp
+
+    class Bounded(certificate.BrlSdp):
+        def __init__(self, *args: Any) -> None:
+            *head, bound, margin = args
+            super().__init__(*head, 1e6 if bound is None else bound, margin)
+
+    certificate.SOLVER_OPTIONS, certificate.BrlSdp = {}, Bounded
+    try:
+        yield
+    finally:
+        certificate.SOLVER_OPTIONS, certificate.BrlSdp = saved
 
 
 def _process(cmd: list[str]) -> float:
@@ -113,10 +136,14 @@ def paper(kind: str, repeats: int) -> dict[str, Any]:
     from maglev_lpv.design.pipeline import run_design
     from maglev_lpv.paper.job import run_paper
 
+    def one_process_design() -> Any:
+        with certificate_before():
+            return run_design(parallel=False)
+
     def baseline(out: Path) -> Path:
         return run_paper(
             out,
-            make_design=lambda: run_design(parallel=False),
+            make_design=one_process_design,
             kind=kind,
             workers=1,
             fine_native=False,

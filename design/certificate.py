@@ -37,6 +37,10 @@ BRL_SLACKS = (0.01, 0.03, 0.1, 0.3, 1.0)
 # which every matrix passes `certainly_negative` gives the certificate
 GAMMA_STEPS = (1e-9, 1e-7, 1e-5, 1e-4, 1e-3, 1e-2, 0.03, 0.1, 0.3, 1.0)
 EPS = np.finfo(float).eps
+# Clarabel settings of the certificate SDP. Its equilibration (diagonal rescaling of the
+# constraints) slows these SDPs, posed in each node's Riccati coordinates already: measured on
+# the paper's design without an upper bound on P, 49 → 40 interior-point iterations.
+SOLVER_OPTIONS: dict[str, object] = {"equilibrate_enable": False}
 # relative accuracy of hinf_norm, against which a proved bound is cross-checked (measured:
 # python-control's linfnorm over- and underestimates stiff loops by up to 1.8e-5; against a
 # 50-digit peak of σ_max: 1.2e-7 low on the pointing and slewing loops, and against the exact
@@ -114,8 +118,13 @@ def certify(
     1e10 and Clarabel's answers are not accurate enough to prove anything. Minimize γ; the
     storage it returns is checked by `brl_gain`, which does not trust the solver's γ or
     residuals. If that proves nothing, the strictness is maximized at γ BRL_SLACKS above
-    max(minimum, largest frozen norm) until a storage proves a bound. Raises SynthesisError if
-    the SDP fails or nothing is proved.
+    max(minimum, largest frozen norm) until a storage proves a bound. The storage is sought
+    without an upper bound first, and again with P̃ ⪯ bound·I in those coordinates only if it
+    exceeds that: on a stiff loop the solver then wanders along P̃'s unbounded directions
+    (eigenvalues 4e9) and its storage proves a bound 2e-4 above the norm instead of 1e-7, but
+    on the paper's design the upper-bound cones only cost time (Clarabel 71 → 40 iterations
+    without them, the proved bound 1.7089 → 1.7058). Raises SynthesisError if the SDP fails
+    or nothing is proved.
     """
     say = log.debug
     t0 = time.perf_counter()
@@ -138,12 +147,17 @@ def certify(
     scaled = _scaled(loops, t)
     say(f"  certificate SDP: {len(rho)} grid points × {len(vertices)} rate vertices")
     # the solver works on P_k = T_k' P̃_k T_k, with T_k from each node's Riccati solution
-    factors = [riccati_factor(scaled[i], 1.2 * norms[i]) for i in at_node]
-    brl = BrlSdp(scaled, cases, storage, vertices, factors, bound, margin)
+    riccati = [riccati_factor(scaled[i], 1.2 * norms[i]) for i in at_node]
+    brl = BrlSdp(scaled, cases, storage, vertices, riccati, None, margin)
+    res = brl.minimize_gamma()
+    largest = max(float(np.linalg.eigvalsh(P)[-1]) for P in brl.node_values(res))
+    if largest > bound:
+        say(f"  certificate: storage eigenvalue {largest:.3g} > {bound:g}: again with P̃ ⪯ it")
+        brl = BrlSdp(scaled, cases, storage, vertices, riccati, bound, margin)
+        res = brl.minimize_gamma()
     # the proof is about the loops as given (the scaling, rounded, is not a similarity):
     # the state scaling becomes part of each node's coordinates
-    factors = [T / t[None, :] for T in factors]
-    res = brl.minimize_gamma()
+    factors = [T / t[None, :] for T in riccati]
     g_solver = res[brl.gamma]
     gain, worst, min_p = brl_gain(loops, cases, storage, vertices, brl.node_values(res), factors)
     say(f"  certificate: SDP γ {g_solver:.5g} ({res.raw_status}), proved by its P {gain:.5g}")
@@ -422,7 +436,7 @@ class BrlSdp:
         storage: PiecewiseLinear,
         vertices: tuple[float, ...],
         factors: list[np.ndarray],
-        bound: float,
+        bound: float | None,
         margin: float,
     ) -> None:
         n = loops[0][0].shape[0]
@@ -434,7 +448,8 @@ class BrlSdp:
         for P in self.Pn:
             # P̃ ⪰ 1e-6 I (not just ⪰ 0) so that Clarabel's last iterate stays positive definite
             sdp.nsd(lambda P: 1e-6 * I_n - P, [P])
-            sdp.nsd(lambda P: P - bound * I_n, [P])
+            if bound is not None:
+                sdp.nsd(lambda P: P - bound * I_n, [P])
         for i, k, s in cases:
             ends = [self.Pn[j] for j in storage.ends(k)]
             T = [factors[j] for j in storage.ends(k)]
@@ -465,7 +480,7 @@ class BrlSdp:
 
     def _solve(self, cost: dict, fixed: dict) -> Solution:
         try:
-            return self.sdp.solve(cost, fixed, upper={self.t: 1.0})
+            return self.sdp.solve(cost, fixed, upper={self.t: 1.0}, options=SOLVER_OPTIONS)
         except InfeasibleSdp as exc:
             raise SynthesisError(
                 f"certificate SDP status {exc.status!r} (Clarabel {exc.raw_status}): "

@@ -217,10 +217,11 @@ class AffineSdp:
         cost: dict[Var, float],
         fixed: dict[Var, float] | None = None,
         upper: dict[Var, float] | None = None,
+        options: dict[str, object] | None = None,
     ) -> Solution:
         """Minimize Σ cost[v]·v over the scalars in `cost`, the scalars in `fixed` held at their
         values and those in `upper` kept ≤ their bounds (only scalars: a matrix variable here
-        would be read as its first entry)."""
+        would be read as its first entry). options: Clarabel settings (DefaultSettings names)."""
         fixed, upper = fixed or {}, upper or {}
         for name, given in (("cost", cost), ("fixed", fixed), ("upper", upper)):
             for v in given:
@@ -249,7 +250,7 @@ class AffineSdp:
         try:
             with warnings.catch_warnings():  # inaccurate iterates are verified by the caller
                 warnings.simplefilter("ignore", UserWarning)
-                prob.solve(solver=VerifiedClarabel())
+                prob.solve(solver=VerifiedClarabel(), **(options or {}))
         except cp.error.SolverError as exc:
             raise SynthesisError(
                 f"Clarabel failed ({exc}); the problem is probably badly scaled: "

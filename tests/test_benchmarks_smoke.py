@@ -121,3 +121,23 @@ def test_simulate_target_splits_the_time_beyond_start(built_native, tmp_path: Pa
     assert all(parts[k] > 0 for k in ("FMU loading", "stepping", "CSV"))
     (row,) = report.target_rows({"targets": {"simulate": res}})
     assert row[0] == "target: simulate (native)" and "RTF ≥ 2000" in row[5]
+
+
+def test_the_design_baseline_poses_the_certificate_as_before() -> None:
+    """certificate_before bounds every node's storage from the start and turns Clarabel's
+    equilibration back on (more constraints), and restores the current SDP on exit."""
+    import numpy as np
+
+    from benchmarks.targets import certificate_before
+    from maglev_lpv.design import certificate
+    from maglev_lpv.design.certificate import PiecewiseLinear
+
+    loop = (-np.eye(2), np.ones((2, 1)), np.ones((1, 2)), np.zeros((1, 1)))
+    storage = PiecewiseLinear(np.array([0.0]))
+    args = ([loop], storage.cases(np.array([0.0])), storage, (0.0,), [np.eye(2)], None, 1e-9)
+    now = len(certificate.BrlSdp(*args).sdp.lmis)
+    with certificate_before():
+        assert certificate.SOLVER_OPTIONS == {}
+        before = len(certificate.BrlSdp(*args).sdp.lmis)
+        assert certificate.certify([loop], np.array([0.0]), 0.0).gamma >= 2.0  # H∞ norm 2
+    assert before == now + 1 and certificate.SOLVER_OPTIONS == {"equilibrate_enable": False}
