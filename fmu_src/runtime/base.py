@@ -20,6 +20,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, ClassVar
 from xml.etree.ElementTree import Element
@@ -70,6 +71,7 @@ class SlaveBase(Fmi2Slave):
         super().__init__(**kwargs)
         drop_repeated_resources_path(self.resources)
         self._spec = {v.name: v for v in self.variables}
+        self._valid = False  # True while the last _problems() found none (see _problems_now)
         defaults = self._read_resource_json(PARAMETERS_FILE, missing_ok=True) or {}
         for v in self.variables:
             if v.causality != "output":  # parameters and inputs are attributes
@@ -78,6 +80,7 @@ class SlaveBase(Fmi2Slave):
                     raise ValueError(f"parameter {v.name!r} has no default in {PARAMETERS_FILE}")
                 setattr(self, v.name, v.kind(start))
             self.register_variable(self._make_variable(v))
+        self._getters, self._inputs = self._dispatch_tables()
         self._start_time = 0.0
         self._time = 0.0
         self._initialized = False
@@ -110,6 +113,29 @@ class SlaveBase(Fmi2Slave):
             setter=functools.partial(self._set_value, v.name),
         )
 
+    def _dispatch_tables(
+        self,
+    ) -> tuple[dict[type, dict[int, Callable[[], Any]]], dict[int, str]]:
+        """The fast paths of get_* and set_real: per variable type {value reference: getter}
+        (an output's through _get_output), and {value reference: name} of the Real inputs."""
+        getters: dict[type, dict[int, Callable[[], Any]]] = {}
+        inputs = {}
+        for vr, var in self.vars.items():
+            v = self._spec[var.name]
+            if v.causality == "output":
+                getter = functools.partial(self._get_output, v.name, v.kind)
+            else:
+                getter = functools.partial(getattr, self, v.name)
+            getters.setdefault(type(var), {})[vr] = getter
+            if v.causality == "input" and v.kind is float:
+                inputs[vr] = v.name
+        return getters, inputs
+
+    def _get_output(self, name: str, kind: type) -> float | bool | int:
+        if not self._initialized:
+            self._initialize()
+        return kind(self._output(name))
+
     def _get_value(self, name: str) -> float | bool | int:
         v = self._spec[name]
         if v.causality != "output":
@@ -128,6 +154,7 @@ class SlaveBase(Fmi2Slave):
             self.log_error(f"cannot set fixed parameter {name!r} after initialization: ignored")
         else:
             setattr(self, name, v.kind(value))
+            self._valid = False
 
     def _finite_problems(self) -> list[str]:
         """Messages for every non-finite real parameter or input."""
@@ -217,7 +244,8 @@ class SlaveBase(Fmi2Slave):
                 problems.append(
                     f"the step would end at t + h = {end!r} s: the time must stay finite"
                 )
-        problems += self._problems()
+        if not self._valid:
+            problems += self._problems_now()
         if problems:
             self.log_error(
                 f"do_step(t={current_time!r} s, h={step_size!r} s) discarded: "
@@ -248,11 +276,29 @@ class SlaveBase(Fmi2Slave):
         return found
 
     def _get(self, call: str, vrs: list[int], kind: type, convert: type, bad: Any) -> list[Any]:
-        return [
-            bad if var is None else convert(var.getter()) for var in self._checked(call, vrs, kind)
-        ]
+        getters = self._getters.get(kind, {})
+        try:
+            found = [getters[vr] for vr in vrs]
+        except (KeyError, TypeError):  # an invalid value reference: the checked path logs it
+            return [
+                bad if var is None else convert(var.getter())
+                for var in self._checked(call, vrs, kind)
+            ]
+        return [convert(get()) for get in found]
 
     def _set(self, call: str, vrs: list[int], values: list[Any], kind: type) -> None:
+        if kind is Real and self._phase != TERMINATED:
+            try:  # inputs only: nothing to refuse; a non-finite one is a problem of do_step
+                names = [self._inputs[vr] for vr in vrs]
+            except (KeyError, TypeError):
+                pass
+            else:
+                for name, value in zip(names, values, strict=False):
+                    value = float(value)
+                    setattr(self, name, value)
+                    if not math.isfinite(value):
+                        self._valid = False
+                return
         for var, value in zip(self._checked(call, vrs, kind), values, strict=False):
             if var is not None:
                 var.setter(value)
@@ -315,6 +361,7 @@ class SlaveBase(Fmi2Slave):
             self.log_error(f"set FMU state: not a state of this FMU ({exc!r}): ignored")
 
     def _apply_state(self, state: dict[str, Any]) -> None:
+        self._valid = False
         variables = state["variables"]
         if set(variables) != {v.name for v in self.variables if v.causality != "output"}:
             raise KeyError("variables do not match")
@@ -352,6 +399,14 @@ class SlaveBase(Fmi2Slave):
 
     def _problems(self) -> list[str]:
         return self._finite_problems()
+
+    def _problems_now(self) -> list[str]:
+        """_problems(), skipped by do_step while it stays valid: they are a function of the
+        parameters and inputs only, so a clean result holds until a parameter is set (or a
+        non-finite input, or an FMU state restored)."""
+        problems = self._problems()
+        self._valid = not problems
+        return problems
 
     def _step(self, t: float, h: float) -> None:
         raise NotImplementedError

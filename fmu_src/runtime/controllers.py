@@ -178,7 +178,7 @@ class ControllerSlave(SlaveBase):
             if float(c[0] @ slow) * tau > 0.0:
                 x = x - slow
                 tau = float(c[0] @ x + d[0, 0] * e)
-        if not (math.isfinite(tau) and np.all(np.isfinite(x))):
+        if not (math.isfinite(tau) and np.isfinite(x).all()):
             raise FloatingPointError("controller state became non-finite")
         self._x[k], self._tau, self._rho = x, tau, table.clip(rho)
 

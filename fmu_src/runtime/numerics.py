@@ -19,31 +19,60 @@ for _k in range(1, _PADE_ORDER + 1):
 _PADE_SIGNED = [(-1) ** _k * _c for _k, _c in enumerate(_PADE_COEFFS)]  # denominator coefficients
 
 
+def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a⁻¹ b for a square, nonsingular, finite a: LAPACK gesv, the gufunc np.linalg.solve calls
+    (the same numbers), without its argument checks and error-state context (about 10 µs of a
+    5×5 solve); a singular a is detected from the result (gesv fills it with NaN)."""
+    if _GESV is None:
+        return np.linalg.solve(a, b)
+    x = _GESV(a, b, signature="dd->d")
+    if not math.isfinite(float(x.sum())) and not np.all(np.isfinite(x)):
+        raise np.linalg.LinAlgError("Singular matrix")
+    return x
+
+
 def expm(a: np.ndarray) -> np.ndarray:
     """Matrix exponential e^a by scaling and squaring with a [6/6] Padé approximant.
 
     a is scaled by 2^-s so that ||a||_1 / 2^s <= 1/2; the [6/6] Padé error is then below
     about 4e-16 relative (Golub & Van Loan, Matrix Computations, alg. 11.3.1).
     """
-    a = np.asarray(a, dtype=float)
+    a = np.ascontiguousarray(a, dtype=float)  # BLAS products below, as `@` makes them
     # ||a||_1 as np.linalg.norm(a, 1) computes it (column sums of |a|), without its overhead
     norm = float(np.abs(a).sum(axis=0).max()) if a.size else 0.0
     if not math.isfinite(norm):
         raise ValueError("expm: matrix has non-finite entries")
     s = max(0, math.frexp(norm / 0.5)[1]) if norm > 0.5 else 0
-    x = a / 2.0**s
-    eye = np.eye(a.shape[0])
+    x = a / 2.0**s if s else a  # a / 1 is a, bit for bit
+    n = a.shape[0]
+    eye = _identity(n)
     num = eye.copy()  # = _PADE_COEFFS[0] * eye, coefficient 1
     den = eye.copy()
-    power = eye
+    # np.dot into preallocated buffers: the same BLAS dgemm as `@`, with less overhead per call
+    power, spare, term = eye, np.empty((n, n)), np.empty((n, n))
     for k in range(1, _PADE_ORDER + 1):
-        power = power @ x
-        num += _PADE_COEFFS[k] * power
-        den += _PADE_SIGNED[k] * power
-    result = np.linalg.solve(den, num)
+        np.dot(power, x, out=spare)
+        power, spare = spare, (np.empty((n, n)) if power is eye else power)
+        num += np.multiply(_PADE_COEFFS[k], power, out=term)
+        den += np.multiply(_PADE_SIGNED[k], power, out=term)
+    result = _solve(den, num)
     for _ in range(s):
-        result = result @ result
+        np.dot(result, result, out=spare)
+        result, spare = spare, result
     return result
+
+
+def _identity(n: int) -> np.ndarray:
+    """The n×n identity, read-only and shared (copy it to modify)."""
+    eye = _IDENTITY.get(n)
+    if eye is None:
+        eye = _IDENTITY[n] = np.eye(n)
+        eye.flags.writeable = False
+    return eye
+
+
+_IDENTITY: dict[int, np.ndarray] = {}
+_GESV = getattr(getattr(np.linalg, "_umath_linalg", None), "solve", None)
 
 
 def zoh(a: np.ndarray, b: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -151,6 +180,11 @@ class ControllerData:
         self._grid = self.rho.tolist()  # Python floats: bisect and min/max instead of numpy calls
         self._lo, self._hi = self._grid[0], self._grid[-1]
         self._zoh_cache: dict[tuple[float, float], tuple[np.ndarray, ...]] = {}
+        # [[A, B], [0, 0]] and [C, D] per entry: one interpolation each instead of four, the
+        # same numbers entry by entry
+        self._ab = np.zeros((m, n + 1, n + 1))
+        self._ab[:, :n, :n], self._ab[:, :n, n:] = self.A, self.B
+        self._cd = np.concatenate((self.C, self.D), axis=2)
         self.P = np.array([slow_mode_projector(x) for x in self.A])  # anti-windup projectors
 
     @property
@@ -187,12 +221,20 @@ class ControllerData:
         return (1 - t) * self.P[i] + t * self.P[i + 1]
 
     def discrete(self, rho: float, h: float) -> tuple[np.ndarray, ...]:
-        """(Ad, Bd, C, D) at ρ [rad] for the ZOH step h [s], cached per (h, clipped ρ)."""
+        """(Ad, Bd, C, D) at ρ [rad] for the ZOH step h [s], cached per (h, clipped ρ): zoh of
+        at(ρ), the same numbers."""
         key = (h, self.clip(rho) if self.scheduled else 0.0)
         hit = self._zoh_cache.get(key)
         if hit is None:
-            a, b, c, d = self.at(rho)
-            hit = (*zoh(a, b, h), c, d)
+            if self.scheduled:
+                i, t = self._weights(rho)
+                ab = (1 - t) * self._ab[i] + t * self._ab[i + 1]
+                cd = (1 - t) * self._cd[i] + t * self._cd[i + 1]
+            else:
+                ab, cd = self._ab[0], self._cd[0]
+            n = self.order
+            e = expm(ab * h)
+            hit = (e[:n, :n], e[:n, n:], cd[:, :n], cd[:, n:])
             if len(self._zoh_cache) >= 256:
                 self._zoh_cache.clear()
             self._zoh_cache[key] = hit

@@ -122,17 +122,15 @@ class PlantSlave(SlaveBase):
         inv_j = 1.0 / self.J
         d0, d1 = self._gain() * self.tau_d0, self._gain() * self.tau_d1
 
-        def acc(th: float) -> float:
-            return (u + d0 + d1 * math.sin(th)) * inv_j
-
+        ud, sin, half, sixth = u + d0, math.sin, 0.5 * dt, dt / 6.0  # the same products
         th, om = self._theta, self._omega
-        for _ in range(n):
-            k1t, k1o = om, acc(th)
-            k2t, k2o = om + 0.5 * dt * k1o, acc(th + 0.5 * dt * k1t)
-            k3t, k3o = om + 0.5 * dt * k2o, acc(th + 0.5 * dt * k2t)
-            k4t, k4o = om + dt * k3o, acc(th + dt * k3t)
-            th += dt / 6.0 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
-            om += dt / 6.0 * (k1o + 2.0 * k2o + 2.0 * k3o + k4o)
+        for _ in range(n):  # the acceleration (u + d0 + d1 sin θ) / J, inline
+            k1t, k1o = om, (ud + d1 * sin(th)) * inv_j
+            k2t, k2o = om + half * k1o, (ud + d1 * sin(th + half * k1t)) * inv_j
+            k3t, k3o = om + half * k2o, (ud + d1 * sin(th + half * k2t)) * inv_j
+            k4t, k4o = om + dt * k3o, (ud + d1 * sin(th + dt * k3t)) * inv_j
+            th += sixth * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
+            om += sixth * (k1o + 2.0 * k2o + 2.0 * k3o + k4o)
         return th, om
 
     def _internal_state(self) -> dict[str, Any]:
