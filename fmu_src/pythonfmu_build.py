@@ -64,8 +64,12 @@ class Staged:
     resources: dict[str, bytes]
 
 
-def stage_fmu(spec: FmuSpec, controllers_dir: Path, stage: Path) -> Staged:
-    """Write the slave script, the runtime package and the resources of `spec` into `stage`."""
+def stage_fmu(
+    spec: FmuSpec, controllers_dir: Path, stage: Path, runtime_dir: Path = RUNTIME_DIR
+) -> Staged:
+    """Write the slave script, the runtime package (the *.py of runtime_dir: this package's
+    fmu_src/runtime unless a benchmark builds another version's) and the resources of `spec`
+    into `stage`."""
     resources = {
         "parameters.json": json.dumps(spec.parameters, indent=1).encode(),
         "requirements.txt": REQUIREMENTS.encode(),
@@ -74,7 +78,7 @@ def stage_fmu(spec: FmuSpec, controllers_dir: Path, stage: Path) -> Staged:
             for f in (*spec.controller_files, *spec.resource_files)
         },
     }
-    runtime = {p.name: p.read_bytes() for p in sorted(RUNTIME_DIR.glob("*.py"))}
+    runtime = {p.name: p.read_bytes() for p in sorted(Path(runtime_dir).glob("*.py"))}
     digest = hashlib.sha256(spec.name.encode())
     for name, data in sorted({**runtime, **resources}.items()):
         digest.update(name.encode() + b"\0" + data)
@@ -101,13 +105,15 @@ def stage_fmu(spec: FmuSpec, controllers_dir: Path, stage: Path) -> Staged:
 
 
 @contextlib.contextmanager
-def staged_fmu(spec: FmuSpec, controllers_dir: Path) -> Iterator[Staged]:
+def staged_fmu(
+    spec: FmuSpec, controllers_dir: Path, runtime_dir: Path = RUNTIME_DIR
+) -> Iterator[Staged]:
     """stage_fmu in a temporary folder; on exit the folder is deleted and the slave modules
     pythonfmu imported into this process are forgotten (so that loading the FMU later in this
     process imports the FMU's own copy)."""
     saved_path = list(sys.path)
     with tempfile.TemporaryDirectory(prefix="maglev_fmu_") as tmp:
-        staged = stage_fmu(spec, controllers_dir, Path(tmp))
+        staged = stage_fmu(spec, controllers_dir, Path(tmp), runtime_dir)
         try:
             yield staged
         finally:
@@ -129,13 +135,16 @@ def model_description(spec: FmuSpec, controllers_dir: Path) -> Element:
     return xml
 
 
-def build_fmu(spec: FmuSpec, controllers_dir: Path, out_dir: Path) -> Path:
-    """Build one pythonfmu FMU into out_dir/<name>.fmu and return its path."""
+def build_fmu(
+    spec: FmuSpec, controllers_dir: Path, out_dir: Path, runtime_dir: Path = RUNTIME_DIR
+) -> Path:
+    """Build one pythonfmu FMU into out_dir/<name>.fmu and return its path (runtime_dir: see
+    stage_fmu)."""
     from pythonfmu import FmuBuilder
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    with staged_fmu(spec, controllers_dir) as staged:
+    with staged_fmu(spec, controllers_dir, runtime_dir) as staged:
         stage = staged.script.parent
         path = FmuBuilder.build_FMU(
             staged.script,
@@ -146,11 +155,12 @@ def build_fmu(spec: FmuSpec, controllers_dir: Path, out_dir: Path) -> Path:
 
 
 def build_pythonfmu_fmus(
-    specs: list[FmuSpec], controllers_dir: Path, out_dir: Path
+    specs: list[FmuSpec], controllers_dir: Path, out_dir: Path, runtime_dir: Path = RUNTIME_DIR
 ) -> dict[str, Path]:
-    """Build the pythonfmu FMU of every spec into out_dir; {model name: .fmu path}."""
+    """Build the pythonfmu FMU of every spec into out_dir; {model name: .fmu path} (runtime_dir:
+    see stage_fmu)."""
     built = {}
     for spec in specs:
-        built[spec.name] = build_fmu(spec, controllers_dir, out_dir)
+        built[spec.name] = build_fmu(spec, controllers_dir, out_dir, runtime_dir)
         log.info("built %s", built[spec.name])
     return built

@@ -180,11 +180,11 @@ class ControllerData:
         self._grid = self.rho.tolist()  # Python floats: bisect and min/max instead of numpy calls
         self._lo, self._hi = self._grid[0], self._grid[-1]
         self._zoh_cache: dict[tuple[float, float], tuple[np.ndarray, ...]] = {}
-        # [[A, B], [0, 0]] and [C, D] per entry: one interpolation each instead of four, the
-        # same numbers entry by entry
-        self._ab = np.zeros((m, n + 1, n + 1))
-        self._ab[:, :n, :n], self._ab[:, :n, n:] = self.A, self.B
-        self._cd = np.concatenate((self.C, self.D), axis=2)
+        # [[A, B], [0, 0], [C, D]] per entry: one interpolation instead of four, the same
+        # numbers entry by entry; its first n + 1 rows are zoh's augmented matrix / h
+        self._abcd = np.zeros((m, n + 2, n + 1))
+        self._abcd[:, :n, :n], self._abcd[:, :n, n:] = self.A, self.B
+        self._abcd[:, n + 1 :, :n], self._abcd[:, n + 1 :, n:] = self.C, self.D
         self.P = np.array([slow_mode_projector(x) for x in self.A])  # anti-windup projectors
 
     @property
@@ -228,13 +228,12 @@ class ControllerData:
         if hit is None:
             if self.scheduled:
                 i, t = self._weights(rho)
-                ab = (1 - t) * self._ab[i] + t * self._ab[i + 1]
-                cd = (1 - t) * self._cd[i] + t * self._cd[i + 1]
+                abcd = (1 - t) * self._abcd[i] + t * self._abcd[i + 1]
             else:
-                ab, cd = self._ab[0], self._cd[0]
+                abcd = self._abcd[0]
             n = self.order
-            e = expm(ab * h)
-            hit = (e[:n, :n], e[:n, n:], cd[:, :n], cd[:, n:])
+            e = expm(abcd[: n + 1] * h)
+            hit = (e[:n, :n], e[:n, n:], abcd[n + 1 :, :n], abcd[n + 1 :, n:])
             if len(self._zoh_cache) >= 256:
                 self._zoh_cache.clear()
             self._zoh_cache[key] = hit
