@@ -23,6 +23,11 @@ the FMUs (maglev_lpv.build_fmus), then measures
   FMUs (wall time, RTF, target ≥ 500 for LPV), against cosim.inprocess (target: FMU path within
   3×), fmpy.simulate_fmu and fmpy.ssp.simulate_ssp, and a cProfile split per step into master,
   FMI calls and slave code;
+- pythonfmu per step (benchmarks.pystep): µs per communication step of every controller kind
+  through the pythonfmu FMUs of this fmu_src/runtime against those of a baseline runtime (git
+  revision `--pystep-baseline`, default the runtime before the per-step work), built from the
+  same controllers and run alternately in one process, with their ratio and whether the
+  trajectories are identical bit for bit;
 - campaigns (benchmarks.campaign): the paper campaign's 600 s ramps on Dask with 1 and 2 local
   worker processes (runs/s and their ratio, target ≥ 1.8) and the Dask overhead per run against
   a plain loop in one process (target < 10 % of a run);

@@ -15,7 +15,7 @@ from typing import Any
 
 from maglev_lpv.metadata import environment
 
-AREAS = ("targets", "synthesis", "cosim", "campaign", "native", "paper")
+AREAS = ("targets", "synthesis", "cosim", "pystep", "campaign", "native", "paper")
 DEFAULT_OUT = Path(__file__).parent / "results.json"
 
 
@@ -58,6 +58,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="horizon of the FMU vs in-process and fmpy.ssp comparisons [s] "
         "(default: --stop; quick: 60)",
     )
+    p.add_argument(
+        "--pystep-baseline",
+        default=None,
+        help="git revision whose fmu_src/runtime is the pystep baseline "
+        "(default benchmarks.pystep.BASELINE_REF)",
+    )
     p.add_argument("--paper-repeats", type=int, default=1, help="runs of `maglev-lpv paper`")
     p.add_argument(
         "--controllers",
@@ -93,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="maglev_bench_") as tmp:
         work = args.workdir or Path(tmp)
         data = None
-        if {"cosim", "campaign", "native"} & set(areas):
+        if {"cosim", "pystep", "campaign", "native"} & set(areas):
             from benchmarks.data import prepare
 
             print("== controller data: design + FMUs …", flush=True)
@@ -130,6 +136,16 @@ def main(argv: list[str] | None = None) -> int:
                 args.repeats,
                 args.stop,
                 args.inprocess_stop,
+            )
+        if "pystep" in areas and data is not None:
+            from benchmarks import pystep
+
+            print("== pythonfmu per step: this runtime vs the baseline runtime …", flush=True)
+            res["pystep"] = pystep.run(
+                data.controllers,
+                args.repeats or 3,
+                args.pystep_baseline,
+                stop_s=60.0 if args.quick else None,
             )
         if "campaign" in areas and data is not None:
             from benchmarks import campaign

@@ -283,6 +283,7 @@ def rows(res: dict[str, Any]) -> list[Row]:
                 "",
             )
         )
+    out += pystep_rows(res.get("pystep") or {})
     out += campaign_rows(res.get("campaign") or {})
     out += _native_rows(res.get("native") or {})
     pj = res.get("paper") or {}
@@ -315,6 +316,20 @@ def rows(res: dict[str, Any]) -> list[Row]:
                     "",
                 )
             )
+    return out
+
+
+def pystep_rows(ps: dict[str, Any]) -> list[Row]:
+    """Rows of benchmarks.pystep: µs per step of the pythonfmu loop, this runtime against the
+    baseline runtime, and their ratio per repeat."""
+    out: list[Row] = []
+    for key, r in (ps.get("runs") or {}).items():
+        med, spread, n = _t(r["ratio"], "×")
+        what = (
+            f"{key}: {r['current_us_per_step']:.0f} µs/step vs {r['baseline_us_per_step']:.0f}"
+            f" ({ps['baseline_ref']}), {'identical' if r['identical'] else '**DIFFERENT**'}"
+        )
+        out.append(("pythonfmu per step", what, med, spread, n, ""))
     return out
 
 
