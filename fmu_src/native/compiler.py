@@ -4,7 +4,6 @@ cross-compiled with Zig (`python -m ziglang cc`, the optional extra `maglev-lpv[
 from __future__ import annotations
 
 import importlib.util
-import os
 import platform as host
 import shutil
 import subprocess
@@ -13,6 +12,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from maglev_lpv.ccompiler import system_c_compiler
 from maglev_lpv.errors import FmuError
 
 PLATFORMS = ("linux64", "win64", "darwin64")
@@ -53,8 +53,7 @@ def toolchain(platform: str) -> Toolchain:
     if platform not in PLATFORMS:
         raise FmuError(f"platform {platform!r} is invalid: allowed {', '.join(PLATFORMS)}")
     if platform == "linux64" and sys.platform.startswith("linux") and host.machine() == "x86_64":
-        cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
-        if cc:
+        if cc := system_c_compiler():
             return Toolchain(platform, (cc,), f"system C compiler {cc}")
     zig = _zig()
     if zig is None:
