@@ -18,13 +18,16 @@ initial mode from ρ_0). Row k of the result holds the signals at t_k and the to
 [t_k, t_k+1); every FMU is stepped at every row, also the last one (t = stop time).
 
 Interruption. While the master runs or closes FMUs, SIGINT and SIGTERM only set a flag
-(stop.StopRequest); the loop checks it once per communication step, terminates and frees the
-instances and raises errors.Interrupted from its own code.
+(stop.StopRequest); the loop checks it once per communication step (the compiled loop: once per
+native_loop.CHUNK_ROWS steps), terminates and frees the instances and raises errors.Interrupted
+from its own code.
 
 Per-step path (see fmi): the three FMUs of a loop share one Bus of every signal (SIGNALS order)
 and the 8 calls of a step are the Slaves' bound FMI functions, called inline with the status
 checked here. After each step the bus is kept as bytes; the trajectory is assembled from them
-with numpy at the end. Instances are kept and reused with fmi2Reset for the next run.
+with numpy at the end. When all three FMUs are native, the same calls run in C
+(native_loop, bit-identical frames; Python if no C compiler is there). Instances are kept and
+reused with fmi2Reset for the next run.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ from maglev_lpv.interface import (
     REFERENCE_OUTPUTS,
 )
 
+from . import native_loop
 from .fmi import FMI2_WARNING, Bus, Slave
 from .scenario import Scenario
 from .stop import StopRequest
@@ -64,11 +68,13 @@ HELD = ("tau_cmd", "tau_applied", "rho")
 class CoSimulation:
     """The FMUs of one folder (`fmus`), instantiated on first use and reused across runs.
 
-    Use as a context manager (or call close()).
+    Use as a context manager (or call close()). compiled=False: always the Python loop (the
+    compiled one is used for three native FMUs when a C compiler is there).
     """
 
-    def __init__(self, fmus: Path) -> None:
+    def __init__(self, fmus: Path, compiled: bool = True) -> None:
         self.fmus = Path(fmus)
+        self.compiled = compiled
         self._slaves: dict[str, Slave] = {}
         self.bus = Bus(SIGNALS)
 
@@ -94,8 +100,9 @@ class CoSimulation:
         """One run of `controller` (a scenario controller name, e.g. "lpv") in `scenario`.
 
         SIGINT, SIGTERM (when called in the main thread) or `should_stop()` returning True
-        (checked once per communication step) stop the run: every instance is terminated and
-        freed, then errors.Interrupted (a KeyboardInterrupt) is raised.
+        (checked once per communication step, or per chunk of the compiled loop) stop the run:
+        every instance is terminated and freed, then errors.Interrupted (a KeyboardInterrupt)
+        is raised.
 
         order "gauss-seidel" (the master's own, see the module docstring; rows k = 0..N) or
         "jacobi" (every FMU gets the others' outputs at t_k, as ecos, libcosim, fmpy.ssp and
@@ -109,7 +116,6 @@ class CoSimulation:
         if order not in ORDERS:
             raise FmuError(f"order {order!r} is invalid: allowed {', '.join(ORDERS)}")
         n, h = scenario.n_steps, scenario.step
-        frames: list[bytes] = []
         done = 0
         with StopRequest(should_stop) as stop:
             ref, ctrl, plant = (
@@ -122,7 +128,8 @@ class CoSimulation:
             )
             if not stop():
                 self.bus.step.value = h
-                done = self._loop(ref, ctrl, plant, n, frames, stop, order == "jacobi")
+                jacobi = order == "jacobi"
+                frames, done = self._loop(ref, ctrl, plant, n, stop, jacobi, self.compiled)
             if stop():
                 signum = stop.take()
                 self.close()
@@ -162,6 +169,28 @@ class CoSimulation:
 
     @staticmethod
     def _loop(
+        ref: Slave,
+        ctrl: Slave,
+        plant: Slave,
+        n: int,
+        stop: StopRequest,
+        jacobi: bool,
+        compiled: bool = True,
+    ) -> tuple[np.ndarray, int]:
+        """Rows 0..N (see _python_loop): the bus frames (one per row of the array) and the
+        number of rows done; in C (native_loop) when the three FMUs are native and `compiled`."""
+        slaves = (ref, ctrl, plant)
+        if compiled and all(s.kind == "native" for s in slaves):
+            lib = native_loop.library()
+            if lib is not None:
+                return native_loop.run_loop(lib, slaves, n, stop, jacobi)
+        frames: list[bytes] = []
+        done = CoSimulation._python_loop(ref, ctrl, plant, n, frames, stop, jacobi)
+        bus = np.frombuffer(b"".join(frames)).reshape(len(frames), len(SIGNALS))
+        return bus, done
+
+    @staticmethod
+    def _python_loop(
         ref: Slave,
         ctrl: Slave,
         plant: Slave,
@@ -218,11 +247,11 @@ class CoSimulation:
         return n + 1
 
     @staticmethod
-    def _rows(frames: list[bytes], h: float, held: Sequence[str]) -> np.ndarray:
-        """The (rows, COLUMNS) array of a loop's bus frames: row k at t_k = k·h [s] from frame k;
-        the `held` columns from frame k+1 (one frame more than rows)."""
-        bus = np.frombuffer(b"".join(frames)).reshape(len(frames), len(SIGNALS))
-        n_rows = len(frames) - (1 if held else 0)
+    def _rows(bus: np.ndarray, h: float, held: Sequence[str]) -> np.ndarray:
+        """The (rows, COLUMNS) array of a loop's bus frames (one per row of `bus`): row k at
+        t_k = k·h [s] from frame k; the `held` columns from frame k+1 (one frame more than
+        rows)."""
+        n_rows = len(bus) - (1 if held else 0)
         rows = np.empty((n_rows, len(COLUMNS)))
         rows[:, 0] = np.arange(n_rows) * h
         for j, name in enumerate(COLUMNS[1:], start=1):
