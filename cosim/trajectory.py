@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
+
+from . import native_loop
 
 COLUMNS = ("time", "theta_ref", "theta", "omega", "tau_cmd", "tau_applied", "tau_dist", "rho")
 """CSV columns, SI units: s, rad, rad, rad/s, N·m, N·m, N·m, rad."""
@@ -38,12 +41,21 @@ class Trajectory:
         return np.column_stack([getattr(self, f.name) for f in fields(self)])
 
     def write_csv(self, path: Path) -> Path:
-        """Write the CSV (header COLUMNS, full double precision); folders created."""
+        """Write the CSV (header COLUMNS, full double precision: "%.17g"); folders created.
+
+        The rows are formatted in C (native_loop.csv_rows, where line ends are '\\n'), the
+        bytes np.savetxt writes, else by np.savetxt."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        np.savetxt(
-            path, self.as_array(), fmt="%.17g", delimiter=",", header=",".join(COLUMNS), comments=""
-        )
+        header, data = ",".join(COLUMNS), self.as_array()
+        lib = native_loop.library() if os.linesep == "\n" else None
+        if lib is None:
+            np.savetxt(path, data, fmt="%.17g", delimiter=",", header=header, comments="")
+        else:
+            rows = native_loop.csv_rows(lib, data)
+            with open(path, "wb") as f:
+                f.write(f"{header}\n".encode())
+                f.write(rows)
         return path
 
     @classmethod
