@@ -79,6 +79,9 @@ def target_rows(res: dict[str, Any]) -> list[Row]:
                 med,
                 f"{spread}; RTF {sim['rtf_beyond_start']:.0f}; process "
                 f"{sim['process_s']['median']:.2f} s, start {sim['startup_s']['median']:.2f} s; "
+                f"baseline (Python loop, np.savetxt) {sim['baseline_beyond_start_s']['median']:.2f}"
+                f" s, speed-up {sim['speedup']['median']:.2f}×, results identical: "
+                f"{sim['results_identical']}; "
                 "split " + ", ".join(f"{k} {v:.2f}" for k, v in sim["split_s"].items()),
                 n,
                 f"RTF ≥ {sim['target_rtf']:g} {_met(sim['met'])}",

@@ -14,6 +14,9 @@
   process start, i.e. 600 s / (process wall − the wall of a process that only imports what
   simulate imports). Target ≥ TARGET_SIMULATE_RTF. The split beyond start (FMU loading,
   stepping, metrics, CSV) is measured in this process by timing wrappers around those calls.
+  Baseline, alternately: the same command without the compiled loop and CSV writer
+  (cosim.native_loop.library() None: the FMUs stepped from Python, np.savetxt), whose CSV and
+  metrics must be the same.
 """
 
 from __future__ import annotations
@@ -43,6 +46,10 @@ BASELINE_DESIGN = (
 )
 SIMULATE_IMPORTS = (
     "import maglev_lpv.cli, maglev_lpv.api, maglev_lpv.cosim.run, maglev_lpv.cosim.scenario"
+)
+BASELINE_SIMULATE = (
+    "import sys; from maglev_lpv.cosim import native_loop; native_loop.library = lambda: None; "
+    "from maglev_lpv import cli; sys.exit(cli.main(sys.argv[1:]))"
 )
 
 
@@ -94,10 +101,15 @@ def design(repeats: int) -> dict[str, Any]:
     }
 
 
-def _metrics(out: Path) -> list[dict]:
-    """metrics.json entries without their provenance (UTC time, thread count)."""
-    entries = json.loads((out / "runs" / "metrics.json").read_text())
+def _metrics_file(out: Path) -> list[dict]:
+    """out/metrics.json's entries without their provenance (UTC time, thread count)."""
+    entries = json.loads((out / "metrics.json").read_text())
     return [{k: v for k, v in e.items() if k != "provenance"} for e in entries]
+
+
+def _metrics(out: Path) -> list[dict]:
+    """The paper job's metrics.json entries without their provenance."""
+    return _metrics_file(out / "runs")
 
 
 def _fine_table(out: Path) -> list[str]:
@@ -190,28 +202,43 @@ class _Split:
 
 
 def simulate(native: Path, repeats: int, stop_s: float = 600.0) -> dict[str, Any]:
-    """RTF beyond process start of the native LPV ramp through `maglev-lpv simulate`, and the
-    split of that time (in this process, through cli.main)."""
+    """RTF beyond process start of the native LPV ramp through `maglev-lpv simulate` and against
+    the baseline (BASELINE_SIMULATE), alternately, and the split of that time (in this process,
+    through cli.main)."""
     from maglev_lpv import cli
     from maglev_lpv.cosim import master, run
     from maglev_lpv.cosim.fmi import Slave
     from maglev_lpv.cosim.scenario import load_scenario
     from maglev_lpv.cosim.trajectory import Trajectory
 
-    wall, start, beyond = Stat(), Stat(), Stat()
+    wall, start, beyond, base, ratio = Stat(), Stat(), Stat(), Stat(), Stat()
     parts: dict[str, Stat] = defaultdict(Stat)
+    same = True
     with tempfile.TemporaryDirectory(prefix="maglev_bench_simulate_") as tmp:
         root = Path(tmp)
         toml = root / "ramp_10ms.toml"
         toml.write_text(_scenario_toml(stop_s))
         sc = load_scenario(toml)
-        cmd = [sys.executable, "-m", "maglev_lpv.cli", "-q", "simulate", str(toml), "--fmus"]
+        args = ["-q", "simulate", str(toml), "--fmus", str(native), "--out"]
         for i in range(max(1, repeats)):
-            w = _process([*cmd, str(native), "--out", str(root / f"out{i}")])
+            runs = [
+                ("new", [sys.executable, "-m", "maglev_lpv.cli", *args]),
+                ("base", [sys.executable, "-c", BASELINE_SIMULATE, *args]),
+            ]
+            walls = {}
+            for name, cmd in runs if i % 2 == 0 else runs[::-1]:
+                walls[name] = _process([*cmd, str(root / f"{name}{i}")])
             s = _process([sys.executable, "-c", SIMULATE_IMPORTS])
-            wall.add(w)
+            wall.add(walls["new"])
             start.add(s)
-            beyond.add(w - s)
+            beyond.add(walls["new"] - s)
+            base.add(walls["base"] - s)
+            ratio.add((walls["base"] - s) / (walls["new"] - s))
+            a, b = root / f"new{i}", root / f"base{i}"
+            same = same and _metrics_file(a) == _metrics_file(b)
+            same = same and all(
+                (a / f.relative_to(b)).read_bytes() == f.read_bytes() for f in b.rglob("*.csv")
+            )
             targets = {
                 "FMU loading": (Slave, "__init__"),
                 "stepping": (master.CoSimulation, "_loop"),
@@ -235,6 +262,9 @@ def simulate(native: Path, repeats: int, stop_s: float = 600.0) -> dict[str, Any
         "process_s": wall.to_dict(),
         "startup_s": start.to_dict(),
         "beyond_start_s": beyond.to_dict(),
+        "baseline_beyond_start_s": base.to_dict(),
+        "speedup": ratio.to_dict(),
+        "results_identical": same,
         "rtf_beyond_start": rtf,
         "target_rtf": TARGET_SIMULATE_RTF,
         "met": rtf >= TARGET_SIMULATE_RTF,

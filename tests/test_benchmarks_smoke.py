@@ -116,6 +116,8 @@ def test_simulate_target_splits_the_time_beyond_start(built_native, tmp_path: Pa
     beyond = res["process_s"]["median"] - res["startup_s"]["median"]
     assert res["beyond_start_s"]["median"] == pytest.approx(beyond)
     assert res["rtf_beyond_start"] == pytest.approx(1.0 / beyond)
+    assert res["results_identical"] is True  # the baseline (Python loop, np.savetxt) agrees
+    assert res["speedup"]["n"] == 1 and res["baseline_beyond_start_s"]["median"] > 0
     parts = res["split_s"]
     assert set(parts) == {"FMU loading", "stepping", "metrics", "provenance", "CSV", "rest"}
     assert all(parts[k] > 0 for k in ("FMU loading", "stepping", "CSV"))
