@@ -114,11 +114,22 @@ static u64 window64(const u64 *w, int p) {
 
 /* The 17 digits D and exponent E of finite x > 0; 0 if only snprintf can tell. */
 static int digits17(double x, u64 *digits, int *exp10) {
-    int e2;
-    double f = frexp(x, &e2); /* x = f 2^e2, 0.5 <= f < 1 */
-    u64 m = (u64)ldexp(f, 53); /* exact: x = m 2^(e2 - 53) */
-    int e = e2 - 53;
-    int E = (int)floor(log10(x));
+    u64 bits;
+    memcpy(&bits, &x, sizeof bits);
+    int biased = (int)(bits >> 52);
+    u64 m = bits & ((1ULL << 52) - 1);
+    int e; /* x = m 2^e exactly */
+    double l2; /* log2 x from below, by less than 0.09 */
+    if (biased) {
+        m |= 1ULL << 52;
+        e = biased - 1075;
+        l2 = (biased - 1023) + (double)(m - (1ULL << 52)) * 0x1p-52; /* log2(1 + t) >= t */
+    } else {
+        e = -1074;
+        l2 = log2((double)m) - 1074;
+    }
+    /* log10 x to within 0.014; a wrong E costs one more round */
+    int E = (int)floor(l2 * 0.30102999566398120 + 0.013);
     for (int tries = 0; tries < 3; ++tries) {
         int q = 16 - E;
         if (q < pow10_qmin || q > pow10_qmax)
@@ -156,6 +167,18 @@ static int digits17(double x, u64 *digits, int *exp10) {
     return 0;
 }
 
+static const char PAIRS[] = "00010203040506070809101112131415161718192021222324252627282930313233"
+                            "34353637383940414243444546474849505152535455565758596061626364656667"
+                            "6869707172737475767778798081828384858687888990919293949596979899";
+
+/* the 8 decimal digits of v < 10^8 */
+static void digits8(unsigned v, char *out) {
+    for (int i = 6; i >= 0; i -= 2) {
+        memcpy(out + i, PAIRS + 2 * (v % 100), 2);
+        v /= 100;
+    }
+}
+
 /* "%.17g" of x into p (finite, nonzero); returns the characters written. */
 static int format17(double x, char *p) {
     u64 d;
@@ -163,10 +186,10 @@ static int format17(double x, char *p) {
     if (!digits17(fabs(x), &d, &E))
         return snprintf(p, CSV_FIELD_MAX, "%.17g", x);
     char dig[17];
-    for (int i = 16; i >= 0; --i) {
-        dig[i] = (char)('0' + d % 10);
-        d /= 10;
-    }
+    dig[0] = (char)('0' + d / 10000000000000000ULL);
+    d %= 10000000000000000ULL;
+    digits8((unsigned)(d / 100000000), dig + 1);
+    digits8((unsigned)(d % 100000000), dig + 9);
     int last = 16; /* the last digit kept: trailing zeros go */
     while (last > 0 && dig[last] == '0')
         --last;
@@ -220,7 +243,10 @@ size_t maglev_csv_rows(const double *data, size_t rows, size_t cols, char *out) 
                 memcpy(p, "nan", 3);
                 p += 3;
             } else if (x == 0 || isinf(x)) {
-                p += snprintf(p, CSV_FIELD_MAX, "%.17g", x);
+                if (signbit(x))
+                    *p++ = '-';
+                memcpy(p, x == 0 ? "0" : "inf", x == 0 ? 1 : 3);
+                p += x == 0 ? 1 : 3;
             } else {
                 p += format17(x, p);
             }
