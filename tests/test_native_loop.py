@@ -239,9 +239,15 @@ def test_the_csv_rows_are_np_savetxts_bytes(tmp_path):
     and the time column of a run, written with the C formatter and with np.savetxt."""
     rng = np.random.default_rng(7)
     bits = rng.integers(0, 2**64, 200_000, dtype=np.uint64, endpoint=False)
+    decades = 10.0 ** np.arange(-323, 309)  # where the decimal exponent changes
+    ties = np.ldexp(2.0**53 - np.arange(1, 400, 2), -np.arange(1, 200).repeat(2)[:200])
     values = np.concatenate(
         [
             np.array(SPECIAL),
+            decades,
+            np.nextafter(decades, 0),
+            np.nextafter(decades, np.inf),
+            ties,  # 17 digits and a 5 or more: rounding near half
             bits.view(np.float64),
             rng.standard_normal(40_000) * 10.0 ** rng.integers(-15, 15, 40_000),
             np.arange(20_001) * 0.01,
