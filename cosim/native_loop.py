@@ -144,19 +144,19 @@ def library() -> ctypes.CDLL | None:
     """The compiled loop and CSV writer (built on first use); None without a C compiler or if
     it does not build (said once in the log)."""
     cc = None if sys.platform == "win32" else system_c_compiler()
-    if cc is None:
-        log.info("no C compiler ($CC, gcc, cc): native FMUs are stepped from Python")
-        return None
-    key = hashlib.sha256(SOURCE.read_bytes())
-    key.update(repr((cc, FLAGS, sys.platform, platform.machine())).encode())
-    binary = cache_dir() / f"native_loop-{key.hexdigest()[:16]}.so"
-    try:
-        if not binary.is_file():
-            _build(cc, binary)
-        return _bind(ctypes.CDLL(str(binary)))
-    except OSError as e:
-        log.info("the compiled loop is not available (%s): native FMUs are stepped from Python", e)
-        return None
+    why = "no C compiler ($CC, gcc, cc)" if sys.platform != "win32" else "not built on Windows"
+    if cc is not None:
+        key = hashlib.sha256(SOURCE.read_bytes())
+        key.update(repr((cc, FLAGS, sys.platform, platform.machine())).encode())
+        try:
+            binary = cache_dir() / f"native_loop-{key.hexdigest()[:16]}.so"
+            if not binary.is_file():
+                _build(cc, binary)
+            return _bind(ctypes.CDLL(str(binary)))
+        except (OSError, RuntimeError) as e:  # RuntimeError: Path.home() unknown
+            why = f"the compiled loop is not available ({e})"
+    log.info("%s: native FMUs are stepped and CSV files written from Python", why)
+    return None
 
 
 def run_loop(

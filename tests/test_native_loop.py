@@ -140,15 +140,20 @@ def test_should_stop_is_polled_between_chunks(built_native):
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_while_the_compiled_loop_runs_stops_it_between_chunks(built_native, signum):
-    """The signal comes from another thread while the C loop runs (it releases the GIL); the
-    run stops at a chunk boundary, before its end (30 chunks: at least 0.1 s)."""
-    sc = long_scenario(rows=30 * native_loop.CHUNK_ROWS)
-    timer = threading.Timer(0.01, os.kill, (os.getpid(), signum))
-    with CoSimulation(built_native.folder) as sim:
-        sim.run(long_scenario(rows=10), "lpv")  # the FMUs loaded and the library built
-        with pytest.raises(Interrupted) as stopped:
+    """The signal comes from another thread 1 ms after the run's first stop check (its handler
+    is the run's then), while the C loop runs (it releases the GIL: 60 chunks, at least 0.2 s);
+    the run stops at a chunk boundary, before its end."""
+    sc = long_scenario(rows=60 * native_loop.CHUNK_ROWS)
+    timer = threading.Timer(0.001, os.kill, (os.getpid(), signum))
+
+    def should_stop() -> bool:
+        if not timer.is_alive() and not timer.finished.is_set():
             timer.start()
-            sim.run(sc, "lpv")
+        return False
+
+    with CoSimulation(built_native.folder) as sim:
+        with pytest.raises(Interrupted) as stopped:
+            sim.run(sc, "lpv", should_stop=should_stop)
     timer.join()
     assert stopped.value.signum == signum
     done = int(re.search(r"after (\d+) of", str(stopped.value)).group(1))
@@ -189,7 +194,7 @@ def test_a_compiler_that_fails_leaves_the_python_loop(fresh_library, monkeypatch
     monkeypatch.setattr(native_loop, "system_c_compiler", lambda: "false")
     with caplog.at_level(logging.INFO, logger=native_loop.__name__):
         assert native_loop.library() is None
-    assert any("not available" in r.getMessage() for r in caplog.records)
+    assert any("not available" in r.getMessage() for r in caplog.records)  # and why
     assert list(tmp_path.iterdir()) == []
 
 

@@ -57,6 +57,10 @@ def test_wheel_holds_everything_read_at_run_time(wheel):
     assert len(c_sources) >= 10
     for src in c_sources:
         assert f"maglev_lpv/fmu_src/native/c/{src.name}" in names
+    loop_sources = sorted((STAGES["cosim"] / "c").glob("*.c"))  # the master compiles these
+    assert loop_sources
+    for src in loop_sources:
+        assert f"maglev_lpv/cosim/c/{src.name}" in names
     for stage, folder in STAGES.items():
         for src in folder.rglob("*.py"):
             rel = src.relative_to(folder).as_posix()
