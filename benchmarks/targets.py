@@ -208,9 +208,11 @@ def simulate(native: Path, repeats: int, stop_s: float = 600.0) -> dict[str, Any
     from maglev_lpv import cli
     from maglev_lpv.cosim import master, run
     from maglev_lpv.cosim.fmi import Slave
+    from maglev_lpv.cosim.native_loop import library
     from maglev_lpv.cosim.scenario import load_scenario
     from maglev_lpv.cosim.trajectory import Trajectory
 
+    library()  # compiled once per machine (into the user cache): not part of a run
     wall, start, beyond, base, ratio = Stat(), Stat(), Stat(), Stat(), Stat()
     parts: dict[str, Stat] = defaultdict(Stat)
     same = True
