@@ -45,7 +45,7 @@ def commands(built, tmp: Path) -> dict:
     controllers = write_controllers(tmp / "c")
     return {
         "simulate": (
-            "numpy:savetxt",
+            "maglev_lpv.cosim.trajectory:Trajectory.write_csv",  # the C writer or np.savetxt
             ["simulate", "step_slew", "--fmus", str(built.folder), "--out", str(tmp / "out")],
         ),
         "export-ssp": (
