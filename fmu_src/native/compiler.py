@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -97,3 +98,19 @@ def _compile(tool: Toolchain, sources: Path, files: list[str], model: str, binar
             f"{tool.platform} build of {model} failed ({' '.join(command)}): "
             f"{(proc.stderr or proc.stdout).strip()}"
         )
+
+
+def prepare(platform: str) -> float:
+    """Build a one-function library for `platform` so that Zig builds and caches its C library
+    for that target now (the first win64 build makes Zig compile the MinGW C runtime: 1–3 min on
+    2 cores, then a build takes about a second); the wall time [s]. FmuError if the platform has
+    no toolchain or the build fails."""
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="maglev_cc_prepare_") as tmp:
+        sources = Path(tmp)
+        (sources / "prepare.c").write_text(
+            "#include <math.h>\n#include <stdio.h>\n"
+            'int prepare(char *out, double x) { return snprintf(out, 32, "%g", exp(x)); }\n'
+        )
+        compile_binary(toolchain(platform), sources, ["prepare.c"], "prepare", sources / "out")
+    return time.perf_counter() - start
