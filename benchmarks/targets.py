@@ -26,6 +26,7 @@ import contextlib
 import functools
 import inspect
 import json
+import multiprocessing
 import re
 import subprocess
 import sys
@@ -33,6 +34,7 @@ import tempfile
 import time
 from collections import defaultdict
 from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -142,35 +144,53 @@ def _fine_table(out: Path) -> list[str]:
     return [line for line in section.splitlines() if line.startswith("|")]
 
 
-def paper(kind: str, repeats: int) -> dict[str, Any]:
-    """run_paper (kind) vs run_paper(workers=1) with the one-process design, alternately."""
-    from benchmarks.mainjob import run as mainjob
+def _one_process_design() -> Any:
     from maglev_lpv.design.pipeline import run_design
+
+    with certificate_before():
+        return run_design(parallel=False)
+
+
+def _paper_job(name: str, kind: str, keep: str) -> dict[str, Any]:
+    """benchmarks.mainjob.run of the paper job ("new": run_paper as `maglev-lpv paper` runs it;
+    "base": workers=1 with the baseline design) into `keep`."""
+    from benchmarks.mainjob import run as mainjob
     from maglev_lpv.paper.job import run_paper
 
-    def one_process_design() -> Any:
-        with certificate_before():
-            return run_design(parallel=False)
-
-    def baseline(out: Path) -> Path:
-        return run_paper(
-            out,
-            make_design=one_process_design,
+    if name == "new":
+        fn = functools.partial(run_paper, kind=kind)
+    else:
+        fn = functools.partial(
+            run_paper,
+            make_design=_one_process_design,
             kind=kind,
             workers=1,
             fine_native=False,
         )
+    return mainjob(1, keep=Path(keep), run_paper=fn)
 
+
+def _fresh_process(fn: Callable[..., Any], *args: Any) -> Any:
+    """fn(*args) in a new interpreter, as `maglev-lpv paper` runs: a process that has run a Dask
+    cluster keeps a thread of it ('Dask-Offload'), and the paper job forks its workers and the
+    design's children only from a thread-free process (measured: the pythonfmu job after the
+    native one in one benchmark process took 112 s, its runs and design one after the other)."""
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return pool.submit(fn, *args).result()
+
+
+def paper(kind: str, repeats: int) -> dict[str, Any]:
+    """run_paper (kind) vs run_paper(workers=1) with the one-process design, alternately, each
+    in a new interpreter."""
     new, base, ratio = Stat(), Stat(), Stat()
     same = fine_same = True
     stages: dict[str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="maglev_bench_paper_") as tmp:
         root = Path(tmp)
         for i in range(max(1, repeats)):
-            order = [("new", functools.partial(run_paper, kind=kind)), ("base", baseline)]
             res = {}
-            for name, fn in order if i % 2 == 0 else order[::-1]:
-                res[name] = mainjob(1, keep=root / f"{name}{i}", run_paper=fn)
+            for name in ("new", "base") if i % 2 == 0 else ("base", "new"):
+                res[name] = _fresh_process(_paper_job, name, kind, str(root / f"{name}{i}"))
             t_new, t_base = res["new"]["total_s"]["median"], res["base"]["total_s"]["median"]
             new.add(t_new)
             base.add(t_base)
