@@ -92,8 +92,23 @@ def cache_dir() -> Path:
     return Path(base) / "maglev-lpv"
 
 
+def _digest(binary: Path) -> Path:
+    """The file beside `binary` holding the SHA-256 its build wrote."""
+    return binary.with_suffix(".sha256")
+
+
+def _intact(binary: Path) -> bool:
+    """Whether `binary` is the file its build wrote: loading a damaged library (e.g. one cut
+    short) can kill the process with SIGBUS inside dlopen instead of raising."""
+    try:
+        return _digest(binary).read_text() == hashlib.sha256(binary.read_bytes()).hexdigest()
+    except OSError:
+        return False
+
+
 def _build(cc: str, binary: Path) -> None:
-    """Compile SOURCE into `binary` (atomically: a concurrent build leaves one whole file)."""
+    """Compile SOURCE into `binary` and its digest (each replaced atomically: a concurrent
+    build leaves whole files, at worst a digest that asks for another build)."""
     binary.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="maglev_loop_", dir=binary.parent) as tmp:
         built = Path(tmp) / binary.name
@@ -101,7 +116,10 @@ def _build(cc: str, binary: Path) -> None:
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
             raise OSError(f"{' '.join(cmd)}: {(proc.stderr or proc.stdout).strip()}")
+        digest = _digest(built)
+        digest.write_text(hashlib.sha256(built.read_bytes()).hexdigest())
         os.replace(built, binary)
+        os.replace(digest, _digest(binary))
 
 
 POW10_Q = (-300, 345)
@@ -150,7 +168,7 @@ def library() -> ctypes.CDLL | None:
         key.update(repr((cc, FLAGS, sys.platform, platform.machine())).encode())
         try:
             binary = cache_dir() / f"native_loop-{key.hexdigest()[:16]}.so"
-            if not binary.is_file():
+            if not _intact(binary):  # not built yet, or damaged (disk trouble, a bad copy)
                 _build(cc, binary)
             return _bind(ctypes.CDLL(str(binary)))
         except (OSError, RuntimeError) as e:  # RuntimeError: Path.home() unknown

@@ -9,6 +9,7 @@ import io
 import logging
 import os
 import re
+import shutil
 import signal
 import sys
 import threading
@@ -183,10 +184,11 @@ def test_the_library_is_compiled_once_into_the_cache(fresh_library, monkeypatch,
     monkeypatch.setenv("MAGLEV_LPV_CACHE", str(tmp_path))
     assert native_loop.library() is not None
     (binary,) = tmp_path.glob("native_loop-*.so")
-    stamp = binary.stat().st_mtime_ns
+    stamps = {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()}
+    assert sorted(stamps) == sorted([binary.name, binary.with_suffix(".sha256").name])
     native_loop.library.cache_clear()
     assert native_loop.library() is not None  # another process: loads the cached file
-    assert [p.stat().st_mtime_ns for p in tmp_path.iterdir()] == [stamp]
+    assert {p.name: p.stat().st_mtime_ns for p in tmp_path.iterdir()} == stamps
 
 
 def test_a_compiler_that_fails_leaves_the_python_loop(fresh_library, monkeypatch, tmp_path, caplog):
@@ -271,3 +273,25 @@ def test_the_csv_of_an_empty_or_one_row_trajectory(tmp_path):
         data = np.full((rows, len(COLUMNS)), -1.5)
         path = Trajectory(*data.T.copy()).write_csv(tmp_path / f"{rows}.csv")
         assert path.read_bytes() == savetxt_bytes(data)
+
+
+@pytest.mark.parametrize("damage", ["cut short", "no digest"])
+def test_a_damaged_cached_library_is_built_again_not_loaded(
+    fresh_library, monkeypatch, tmp_path, damage
+):
+    """Loading a library cut short kills the process (SIGBUS in dlopen): its digest tells."""
+    monkeypatch.setenv("MAGLEV_LPV_CACHE", str(tmp_path / "first"))
+    assert native_loop.library() is not None
+    (binary,) = (tmp_path / "first").glob("native_loop-*.so")
+    # a copy in another cache (never changed in place: this process maps the first)
+    copy = tmp_path / "second" / binary.name
+    copy.parent.mkdir()
+    whole = binary.read_bytes()
+    copy.write_bytes(whole[: len(whole) // 3] if damage == "cut short" else whole)
+    if damage == "cut short":
+        shutil.copyfile(binary.with_suffix(".sha256"), copy.with_suffix(".sha256"))
+    monkeypatch.setenv("MAGLEV_LPV_CACHE", str(copy.parent))
+    native_loop.library.cache_clear()
+    assert native_loop.library() is not None
+    assert copy.read_bytes() == whole
+    assert copy.with_suffix(".sha256").read_text() == binary.with_suffix(".sha256").read_text()
