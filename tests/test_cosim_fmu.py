@@ -101,10 +101,13 @@ def test_cosimulation_matches_the_inprocess_simulation_with_the_design(designed)
         )
 
 
-def short(stop: float = 30.0, **plant) -> object:
+def short(
+    stop: float = 30.0, controllers: tuple[str, ...] = ("lpv", "switching"), name="short", **plant
+) -> object:
+    """The 20° ramp at 1°/s from 5 s, 0.1 s step, until `stop` [s]; plant keys as given."""
     return parse_scenario(
         {
-            "controllers": ["lpv", "switching"],
+            "controllers": list(controllers),
             "stop_time_s": stop,
             "step_s": 0.1,
             "reference": {
@@ -115,7 +118,7 @@ def short(stop: float = 30.0, **plant) -> object:
             },
             "plant": plant,
         },
-        "short",
+        name,
     )
 
 

@@ -9,28 +9,15 @@ import sys
 from pathlib import Path
 
 import pytest
+from test_cosim_fmu import short
 
 from maglev_lpv.cosim.run import run_tasks
-from maglev_lpv.cosim.scenario import parse_scenario
 from maglev_lpv.errors import ParameterError
 
 
 def ramp(stop: float, disturbance_scale: float = 1.0):
-    return parse_scenario(
-        {
-            "controllers": ["lpv", "switching", "hinf_pointing"],
-            "stop_time_s": stop,
-            "step_s": 0.1,
-            "reference": {
-                "profile": "ramp",
-                "start_time_s": 5.0,
-                "rate_deg_s": 1.0,
-                "final_deg": 20,
-            },
-            "plant": {"disturbance_scale": disturbance_scale},
-        },
-        "ramp",
-    )
+    controllers = ("lpv", "switching", "hinf_pointing")
+    return short(stop, controllers, "ramp", disturbance_scale=disturbance_scale)
 
 
 def tasks():
