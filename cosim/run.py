@@ -9,7 +9,6 @@ import json
 import logging
 import math
 import multiprocessing
-import os
 import threading
 import time
 import zipfile
@@ -23,7 +22,7 @@ from threadpoolctl import threadpool_limits
 from maglev_lpv.design.designfile import DESIGN_FILE_NAME
 from maglev_lpv.errors import FmuError, ParameterError
 from maglev_lpv.interface import CONTROLLER_FMUS, PLANT_FMU, REFERENCE_FMU
-from maglev_lpv.metadata import environment, package_version
+from maglev_lpv.metadata import environment, package_version, usable_cores
 
 from .fmi import check_archive
 from .master import CoSimulation
@@ -191,8 +190,8 @@ def _worker_run(scenario: Scenario, controller: str, csv_dir: Path | None) -> Ru
 
 
 def default_workers() -> int:
-    """Worker processes of run_tasks: one per core."""
-    return os.cpu_count() or 1
+    """Worker processes of run_tasks: one per core this process may use."""
+    return usable_cores()
 
 
 def run_tasks(

@@ -18,13 +18,11 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-import control as ct
 import numpy as np
 from scipy import linalg
 from scipy.optimize.elementwise import find_root
 
-from .hinf import SS
-from .plant import MagLevPlant
+from .plant import SS, MagLevPlant
 from .weights import DesignPoint
 
 MARGIN_GRID = np.logspace(-5, 4, 2700)  # dense log grid for the margins [rad/s], 300/decade
@@ -258,6 +256,8 @@ def margins(plant: MagLevPlant, K: SS, w: np.ndarray = MARGIN_GRID) -> dict:
     (loop_margins), closed-loop stability, and python-control's stability_margins for
     comparison (control_gm_db: its GM closest to 0 dB, control_pm_deg).
     """
+    import control as ct  # here: the FMU builder imports this module for feedback_poles
+
     m = loop_margins(plant, [K], w)[0]
     poles = feedback_poles(plant, K)
     c_gm, c_pm, _sm, _wg, _wp, _ws = ct.stability_margins(ct.ss(*plant.linear_ss()) * ct.ss(*K))

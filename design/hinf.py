@@ -27,13 +27,11 @@ from .genplant import (
     signal_scaling,
 )
 from .lmi import LmiSolution, SynthesisSdp
-from .plant import MagLevPlant
+from .plant import SS, MagLevPlant
 from .settings import PAPER_DESIGN
 from .weights import DesignPoint
 
 log = logging.getLogger(__name__)
-
-SS = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 STORAGE_BOUND = 1e4  # bound on the storage matrices in scaled coordinates (see design_scaling)
 

@@ -28,13 +28,11 @@ from .certificate import Certificate, certify
 from .genplant import GenPlant, Scaling, generalized_plant
 from .hinf import STORAGE_BOUND, closed_loop, design_scaling, hinf_norm
 from .lmi import Basis, LmiSolution, SynthesisSdp, named_basis, solve_lmis
-from .plant import MagLevPlant, require
+from .plant import SS, MagLevPlant, require
 from .settings import PAPER_DESIGN, REPRESENTATIONS, DesignSettings, Representation, Structure
 from .weights import ScheduledWeights
 
 log = logging.getLogger(__name__)
-
-SS = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 # Both storage functions vary with ρ; the controller is rebuilt at ρ̇ = 0 (it needs no ρ̇) and
 # the closed loop that runs is proven by the certificate, which certified_lpv requires.

@@ -22,6 +22,9 @@ from maglev_lpv.errors import ParameterError
 
 from .designfile import paper_file
 
+SS = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""A continuous-time state-space model (A, B, C, D) as numpy arrays."""
+
 _PAPER = paper_file()
 THRUST_PAIR_N: float = _PAPER.values["plant"]["thrust_N"]  # one thruster pair [N]
 LEVER_ARM_M: float = _PAPER.values["plant"]["lever_arm_m"]  # lever arm of a pair [m]

@@ -6,13 +6,16 @@ import json
 import logging
 import shutil
 import tempfile
+import threading
 import zipfile
 from collections.abc import Iterable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import fmpy
 
 from maglev_lpv.errors import FmuError
+from maglev_lpv.metadata import usable_cores
 
 from ..specs import FmuSpec
 from . import generate
@@ -22,6 +25,9 @@ log = logging.getLogger(__name__)
 
 FMI_C_CODE = Path(fmpy.__file__).parent / "c-code"
 """fmpy's FMI headers, copied into every FMU's sources/."""
+_DESCRIBING = threading.Lock()
+"""The model description comes from pythonfmu, which imports the slave with sys.path changed
+for the time: one FMU at a time (build_native_fmus builds them in threads)."""
 
 
 def toolchains(platforms: Iterable[str] | None = None) -> list[Toolchain]:
@@ -34,7 +40,8 @@ def build_native_fmu(
     spec: FmuSpec, controllers_dir: Path, out_dir: Path, tools: list[Toolchain]
 ) -> Path:
     """Build the native FMU of `spec` into out_dir/<name>.fmu with a binary per toolchain."""
-    xml = generate.native_model_description(spec, controllers_dir)
+    with _DESCRIBING:
+        xml = generate.native_model_description(spec, controllers_dir)
     path = Path(out_dir) / f"{spec.name}.fmu"
     with tempfile.TemporaryDirectory(prefix="maglev_native_") as tmp:
         root = Path(tmp)
@@ -89,8 +96,17 @@ def build_native_fmus(
         raise FmuError("native FMUs: no platform can be built (no C compiler, no Zig)")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    # the compilers are separate processes: one FMU per core at a time (the threads only wait
+    # for them, and they are joined before this returns, so the caller may fork afterwards)
+    workers = max(1, min(len(specs), usable_cores()))
     built = {}
-    for spec in specs:
-        built[spec.name] = build_native_fmu(spec, controllers_dir, out_dir, chosen)
-        log.info("built %s (native: %s)", built[spec.name], ", ".join(t.platform for t in chosen))
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="native-fmu") as pool:
+        futures = [
+            pool.submit(build_native_fmu, spec, controllers_dir, out_dir, chosen) for spec in specs
+        ]
+        for spec, future in zip(specs, futures, strict=True):
+            built[spec.name] = future.result()
+            log.info(
+                "built %s (native: %s)", built[spec.name], ", ".join(t.platform for t in chosen)
+            )
     return built

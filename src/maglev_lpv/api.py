@@ -9,6 +9,7 @@ import dataclasses
 import logging
 import math
 import os
+import sys
 import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -213,11 +214,14 @@ def build_fmus(
     'LpvController.fmu'
     """
     from maglev_lpv.design.designfile import DESIGN_FILE_NAME
-    from maglev_lpv.design.pipeline import Design
     from maglev_lpv.fmu_src.build import build_fmus as build
 
+    # a Design can exist only once its module is imported: building from a folder does not
+    # import the design (and python-control with it, 1.3 s of `maglev-lpv build-fmus`)
+    pipeline = sys.modules.get("maglev_lpv.design.pipeline")
+    designs = () if pipeline is None else (pipeline.Design,)
     what = "a Design or a folder path"
-    _check_type("design_or_controllers", design_or_controllers, (Design, *PATH), what)
+    _check_type("design_or_controllers", design_or_controllers, (*designs, *PATH), what)
     _check_type("out", out, PATH, "a path (str or os.PathLike)")
     if kind not in FMU_KINDS:
         raise ParameterError(f"kind = {shown(kind)} is invalid: allowed {', '.join(FMU_KINDS)}")
@@ -232,7 +236,7 @@ def build_fmus(
             if not toolchain(p).available:
                 require("native", f"native {p} binaries")
     with tempfile.TemporaryDirectory(prefix="maglev_controllers_") as tmp:
-        if isinstance(design_or_controllers, Design):
+        if isinstance(design_or_controllers, designs):
             for name, table in design_or_controllers.controllers.items():
                 table.write(Path(tmp) / f"{name}.json")
             if (f := design_or_controllers.design_file) is not None:  # the plant's parameters

@@ -51,6 +51,13 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine() or "unknown"
 
 
+def usable_cores() -> int:
+    """The CPUs this process may run on (its affinity where the OS has one, else all)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
 def blas() -> str:
     """The BLAS numpy calls, as the process loaded it: library, version, the kernel chosen for
     this CPU and the thread count (threadpoolctl), plus OPENBLAS_CORETYPE when set (it

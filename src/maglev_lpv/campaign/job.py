@@ -15,6 +15,7 @@ from maglev_lpv.cosim.run import check_fmus
 from maglev_lpv.cosim.scenario import run_bytes
 
 from ..errors import CampaignError
+from ..metadata import usable_cores
 from ..outputs import check_output, locked
 from .execute import client, execute
 from .results import Journal, finished_runs, manifest, open_folder, previous, write_table
@@ -42,7 +43,7 @@ class CampaignResult:
 
 def default_workers() -> int:
     """One worker process per CPU this process may use (at most the runs, see run_campaign)."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return usable_cores()
 
 
 CLIENT_BYTES = 256 * 2**20
