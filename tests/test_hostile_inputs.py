@@ -104,11 +104,18 @@ def controller_edits() -> dict:
         "negative-rho": (lambda d: d.__setitem__("rho", [-0.1, 0.2, 0.5]), "≥ 0"),
         "scalar-rho": (lambda d: d.__setitem__("rho", 0.3), "a non-empty list"),
         "name": (lambda d: d.__setitem__("name", "hinf_pointing"), "allowed 'lpv'"),
+        "string": (lambda d: d["A"][0][0].__setitem__(0, "1.0"), "A is invalid: allowed finite"),
+        "bool": (lambda d: d["D"][0][0].__setitem__(0, True), "D is invalid: allowed finite"),
+        "descending-rho": (
+            lambda d: d.__setitem__("rho", [0.0, 0.5, 0.4]),
+            "rho must be strictly ascending",
+        ),
+        "missing": (lambda d: d.pop("B"), "B is missing"),
     }
 
 
 @pytest.mark.parametrize("case", controller_edits(), ids=list(controller_edits()))
-def test_controller_files_that_lie_are_refused(tmp_path, capsys, case):
+def test_controller_files_that_lie_are_refused_before_anything_is_written(tmp_path, capsys, case):
     edit, part = controller_edits()[case]
     controllers = write_controllers(tmp_path / "c")
     d = json.loads((controllers / "lpv.json").read_text())

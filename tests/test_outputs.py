@@ -192,28 +192,6 @@ def test_a_corrupt_metrics_file_or_fmu_fails_before_the_runs(built, tmp_path, ca
     assert rc == 2 and "not an FMU (not a zip archive)" in err
 
 
-@pytest.mark.parametrize(
-    ("edit", "message"),
-    [
-        (lambda d: d["A"][0][0].__setitem__(0, "1.0"), "A is invalid: allowed finite numbers only"),
-        (lambda d: d["D"][0][0].__setitem__(0, True), "D is invalid: allowed finite numbers only"),
-        (lambda d: d.__setitem__("rho", [0.0, 0.5, 0.4]), "rho must be strictly ascending"),
-        (lambda d: d.pop("B"), "B is missing"),
-    ],
-)
-def test_controller_files_are_checked_strictly_before_anything_is_written(
-    tmp_path, capsys, edit, message
-):
-    controllers = write_controllers(tmp_path / "c")
-    d = json.loads((controllers / "lpv.json").read_text())
-    edit(d)
-    (controllers / "lpv.json").write_text(json.dumps(d))
-    out = tmp_path / "fmus"
-    rc, err = cli(["build-fmus", "--controllers", str(controllers), "--out", str(out)], capsys)
-    assert rc == 2 and "lpv.json" in err and message in err, err
-    assert not out.exists()
-
-
 def test_a_controller_that_destabilizes_the_loop_is_refused(tmp_path, capsys):
     controllers = write_controllers(tmp_path / "c")
     lead = lead_lag()
