@@ -304,15 +304,16 @@ def checked_lpv(
     settings: DesignSettings = PAPER_DESIGN,
     frozen_gamma: np.ndarray | Callable[[], np.ndarray] | None = None,
     parallel: bool = True,
-    draw: Callable[[LpvDesign, DenseChecks], dict[str, bytes]] | None = None,
+    draw: Callable[[LpvDesign, DenseChecks | None], dict[str, bytes]] | None = None,
 ) -> CertifiedLpv:
     """LPV synthesis with settings.basis, its certificate and dense checks, whether or not they
     pass (`check_failure` says; certified_lpv refuses). frozen_gamma: the frozen LTI optima on
     the synthesis grid, if known (or a function that returns them: synthesize_lpv). parallel:
     the dense checks run in a forked child while this process certifies (design.background;
-    the results are the same). draw: figures that need no certificate (file name → PNG bytes,
-    from the design and its dense checks), drawn in that child after the checks, while the
-    certificate still runs; kept as `drawn` (only when the child is forked)."""
+    the results are the same). draw: the figures that need no certificate (file name → PNG
+    bytes), drawn while the certificate runs: draw(design, None) those that need no dense checks
+    either, in a second child; draw(design, checks) those that need them, in the first child
+    after the checks. Kept as `drawn` (only when the children are forked)."""
     d = synthesize_lpv(
         plant,
         weights,
@@ -335,6 +336,8 @@ def checked_lpv(
         return checks, seconds, draw(d, checks) if draw else {}
 
     beside = Background(checks_and_figures, fork=parallel)
+    # the figures take longer than the checks (and, with a fast solve, the certificate)
+    figures_beside = Background(lambda: draw(d, None)) if draw and beside.forked else None
     t1 = time.perf_counter()
     cert_rho = certificate_grid(d.rho_grid)
     cert = certify_design(plant, weights, d, rho=cert_rho)
@@ -350,6 +353,8 @@ def checked_lpv(
     )
 
     checks, d.times["dense_checks_s"], drawn = beside.result()
+    if figures_beside is not None:
+        drawn = {**figures_beside.result(), **drawn}
     log.info(
         "LPV: dense grid (%d points): max frozen ‖F_l‖∞ = %.4g, min PM = %.2f°, "
         "min |GM| = %.2f dB (%.1f s%s)",
@@ -385,7 +390,7 @@ def certified_lpv(
     settings: DesignSettings = PAPER_DESIGN,
     frozen_gamma: np.ndarray | Callable[[], np.ndarray] | None = None,
     parallel: bool = True,
-    draw: Callable[[LpvDesign, DenseChecks], dict[str, bytes]] | None = None,
+    draw: Callable[[LpvDesign, DenseChecks | None], dict[str, bytes]] | None = None,
 ) -> CertifiedLpv:
     """LPV synthesis, certificate and dense checks; raises SynthesisError unless all pass.
 

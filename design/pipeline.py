@@ -147,18 +147,26 @@ class Design:
         parts = (self.plant, self.weights, self.settings, self.lti, self.frozen_grid, self.lpv)
         return tuple(map(id, parts))
 
-    def draw_beside(self, d: LpvDesign, dense: DenseChecks) -> dict[str, bytes]:
-        """The figures of this design with the LPV design `d` and its dense checks that need no
-        certificate (file name → PNG bytes), one after the other (run_design calls it in the
-        child that ran the dense checks while this process certifies)."""
-        lpv = CertifiedLpv(d, None, dense)  # type: ignore[arg-type]  (no certificate yet)
+    def draw_beside(self, d: LpvDesign, dense: DenseChecks | None) -> dict[str, bytes]:
+        """Figures of this design with the LPV design `d` before its certificate (file name →
+        PNG bytes), one after the other: with dense None those that need no dense checks
+        either, else those that need them (run_design calls both, each in a child process
+        while this process certifies)."""
+
+        def jobs(checks: DenseChecks | None) -> list[figures.Job]:
+            lpv = CertifiedLpv(d, None, checks)  # type: ignore[arg-type]  (no certificate yet)
+            return dataclasses.replace(self, lpv=lpv).figure_jobs(Path(tmp))
+
         with tempfile.TemporaryDirectory(prefix="maglev_figures_") as tmp:
-            jobs = dataclasses.replace(self, lpv=lpv).figure_jobs(Path(tmp))
-            return {p.name: p.read_bytes() for p in (job() for job in jobs)}
+            todo = jobs(dense)
+            if dense is not None:
+                earlier = {figures.job_path(job).name for job in jobs(None)}
+                todo = [job for job in todo if figures.job_path(job).name not in earlier]
+            return {p.name: p.read_bytes() for p in (job() for job in todo)}
 
     def figure_jobs(self, folder: Path) -> list[figures.Job]:
         """One job per design figure in `folder` (figures.render draws them); without the
-        certificate's figure if the LPV design has no certificate yet."""
+        LPV figures of what the LPV design has not yet (its certificate, its dense checks)."""
         w, lti, folder = self.weights, self.lti, Path(folder)
         lti_loops = [(n, r.design.K, r.point) for n, r in lti.items()]
         jobs = [
@@ -203,17 +211,11 @@ def lpv_figures(lpv: CertifiedLpv, weights: ScheduledWeights, folder: Path) -> l
 def lpv_figure_jobs(
     lpv: CertifiedLpv, weights: ScheduledWeights, folder: Path
 ) -> list[figures.Job]:
-    """The jobs of lpv_figures (figures.render draws them)."""
+    """The jobs of lpv_figures (figures.render draws them): only those whose inputs lpv has
+    (the margins need its dense checks, γ over ρ also its certificate)."""
     d, dense, deg = lpv.design, lpv.dense, np.degrees
     pick = [weights.rho_p, 0.5 * np.pi, weights.rho_a]
     jobs = [
-        functools.partial(
-            figures.margins_vs_rho,
-            deg(dense.rho),
-            dense.margins["pm_deg"],
-            np.c_[dense.margins["gm_db_upper"], dense.margins["gm_db_lower"]],
-            folder / "lpv_margins.png",
-        ),
         functools.partial(
             figures.plot_loop_shapes,
             [(f"LPV ρ = {deg(r):.3g}°", d.table.at(r), weights.at(r)) for r in pick],
@@ -224,7 +226,17 @@ def lpv_figure_jobs(
             ],
         ),
     ]
-    if lpv.certificate is not None:
+    if dense is not None:
+        jobs.append(
+            functools.partial(
+                figures.margins_vs_rho,
+                deg(dense.rho),
+                dense.margins["pm_deg"],
+                np.c_[dense.margins["gm_db_upper"], dense.margins["gm_db_lower"]],
+                folder / "lpv_margins.png",
+            )
+        )
+    if lpv.certificate is not None and dense is not None:
         jobs.append(
             functools.partial(
                 figures.plot_gamma_lpv,

@@ -180,8 +180,10 @@ def test_forked_steps_give_the_one_process_design(tmp_path):
         drawn[parallel] = sorted(design.lpv.drawn)
         outs[parallel] = tmp_path / str(parallel)
         design.write(outs[parallel])
-    if can_fork():
-        assert "lpv_margins.png" in drawn[True] and "lpv_gamma.png" not in drawn[True]
+    if can_fork():  # every figure but γ over ρ (it shows the certificate), in two children
+        pngs = {p.name for p in (outs[True] / "design").glob("*.png")}
+        assert "lpv_margins.png" in pngs and "weights.png" in pngs
+        assert drawn[True] == sorted(pngs - {"lpv_gamma.png"})
     assert drawn[False] == []
     files, other = (
         sorted(p.relative_to(outs[k]) for p in outs[k].rglob("*") if p.is_file())
