@@ -41,6 +41,10 @@ EPS = np.finfo(float).eps
 # constraints) slows these SDPs, posed in each node's Riccati coordinates already: measured on
 # the paper's design without an upper bound on P, 49 → 40 interior-point iterations.
 SOLVER_OPTIONS: dict[str, object] = {"equilibrate_enable": False}
+# The solvers that propose a storage, in order: design.ipm exploits the SDP's block-tridiagonal
+# structure (several times faster than Clarabel on the paper's design); Clarabel is the fallback
+# when no storage of the IPM proves a bound.
+SOLVERS = ("ipm", "clarabel")
 # relative accuracy of hinf_norm, against which a proved bound is cross-checked (measured:
 # python-control's linfnorm over- and underestimates stiff loops by up to 1.8e-5; against a
 # 50-digit peak of σ_max: 1.2e-7 low on the pointing and slewing loops, and against the exact
@@ -61,7 +65,7 @@ class Certificate:
     grid_points: int
     max_eig_lmi: float  # largest BRL eigenvalue at γ relative to its matrix's norm (< 0)
     min_eig_P: float
-    status: str  # Clarabel's status word of the solve whose storage proved γ
+    status: str  # solver and its status word of the solve whose storage proved γ ("ipm converged")
     solve_time_s: float
     max_frozen_hinf: float  # largest frozen H∞ norm of the loops (γ can be no smaller)
     solver_gamma: float = float("nan")  # the γ that SDP solve was asked for or returned
@@ -107,6 +111,7 @@ def certify(
     nodes: np.ndarray | None = None,
     bound: float = 1e6,
     margin: float = 1e-9,
+    solvers: tuple[str, ...] = SOLVERS,
 ) -> Certificate:
     """Proved upper bound on the induced L2 gain of the closed loops `loops` (one per grid ρ
     [rad]) for |ρ̇| ≤ ν [rad/s], with a storage function linear between `nodes` (default the
@@ -123,8 +128,9 @@ def certify(
     exceeds that: on a stiff loop the solver then wanders along P̃'s unbounded directions
     (eigenvalues 4e9) and its storage proves a bound 2e-4 above the norm instead of 1e-7, but
     on the paper's design the upper-bound cones only cost time (Clarabel 71 → 40 iterations
-    without them, the proved bound 1.7089 → 1.7058). Raises SynthesisError if the SDP fails
-    or nothing is proved.
+    without them, the proved bound 1.7089 → 1.7058). solvers: those that propose the storage,
+    in order; the next is tried when no storage of one proves a bound. Raises SynthesisError
+    if the SDP fails or nothing is proved.
     """
     say = log.debug
     t0 = time.perf_counter()
@@ -148,36 +154,66 @@ def certify(
     say(f"  certificate SDP: {len(rho)} grid points × {len(vertices)} rate vertices")
     # the solver works on P_k = T_k' P̃_k T_k, with T_k from each node's Riccati solution
     riccati = [riccati_factor(scaled[i], 1.2 * norms[i]) for i in at_node]
-    brl = BrlSdp(scaled, cases, storage, vertices, riccati, None, margin)
-    res = brl.minimize_gamma()
-    largest = max(float(np.linalg.eigvalsh(P)[-1]) for P in brl.node_values(res))
-    if largest > bound:
-        say(f"  certificate: storage eigenvalue {largest:.3g} > {bound:g}: again with P̃ ⪯ it")
-        brl = BrlSdp(scaled, cases, storage, vertices, riccati, bound, margin)
-        res = brl.minimize_gamma()
     # the proof is about the loops as given (the scaling, rounded, is not a similarity):
     # the state scaling becomes part of each node's coordinates
     factors = [T / t[None, :] for T in riccati]
-    g_solver = res[brl.gamma]
-    gain, worst, min_p = brl_gain(loops, cases, storage, vertices, brl.node_values(res), factors)
-    say(f"  certificate: SDP γ {g_solver:.5g} ({res.raw_status}), proved by its P {gain:.5g}")
-    g_start = max(g_solver, frozen)
-    for slack in BRL_SLACKS:
-        if np.isfinite(gain):
-            break
-        g_solver = (1.0 + slack) * g_start
-        res = brl.maximize_strictness(g_solver)
+    sdps: dict[float | None, BrlSdp] = {}  # built once, shared by the solvers
+
+    def sdp(upper: float | None) -> BrlSdp:
+        if upper not in sdps:
+            sdps[upper] = BrlSdp(scaled, cases, storage, vertices, riccati, upper, margin)
+        return sdps[upper]
+
+    def propose(solver: str) -> tuple[float, float, float, Solution, float]:
+        """(proved γ, worst, min_p, the solve whose storage proved it, its γ) with storage
+        proposed by `solver`; raises SynthesisError if none proves a bound."""
+        brl = sdp(None)
+        res = brl.minimize_gamma(solver)
+        largest = max(float(np.linalg.eigvalsh(P)[-1]) for P in brl.node_values(res))
+        if largest > bound:
+            say(f"  certificate: storage eigenvalue {largest:.3g} > {bound:g}: again with P̃ ⪯ it")
+            brl = sdp(bound)
+            res = brl.minimize_gamma(solver)
+        g_solver = res[brl.gamma]
         gain, worst, min_p = brl_gain(
             loops, cases, storage, vertices, brl.node_values(res), factors
         )
-        say(f"  certificate: at γ {g_solver:.5g} ({res.raw_status}), proved by its P {gain:.5g}")
-    if not np.isfinite(gain):
-        raise SynthesisError(
-            f"certificate does not verify (Clarabel {res.raw_status}): no storage function found "
-            f"proves a bound up to γ = {g_solver:.4g}: smallest eigenvalue of P {min_p:.3g} "
-            f"(must be > 0), largest relative BRL eigenvalue {worst:.3g} (must be < 0 beyond "
-            "rounding)"
-        )
+        say(f"  certificate: SDP γ {g_solver:.5g} ({res.raw_status}), proved by its P {gain:.5g}")
+        g_start = max(g_solver, frozen)
+        for slack in BRL_SLACKS:
+            if np.isfinite(gain):
+                break
+            g_solver = (1.0 + slack) * g_start
+            res = brl.maximize_strictness(g_solver, solver)
+            gain, worst, min_p = brl_gain(
+                loops, cases, storage, vertices, brl.node_values(res), factors
+            )
+            say(
+                f"  certificate: at γ {g_solver:.5g} ({res.raw_status}), proved by its P {gain:.5g}"
+            )
+        if not np.isfinite(gain):
+            raise SynthesisError(
+                f"certificate does not verify ({solver} {res.raw_status}): no storage function "
+                f"found proves a bound up to γ = {g_solver:.4g}: smallest eigenvalue of P "
+                f"{min_p:.3g} (must be > 0), largest relative BRL eigenvalue {worst:.3g} (must "
+                "be < 0 beyond rounding)"
+            )
+        return gain, worst, min_p, res, g_solver
+
+    for solver in solvers:
+        try:
+            gain, worst, min_p, res, g_solver = propose(solver)
+            break
+        except SynthesisError as exc:
+            if solver == solvers[-1]:
+                raise
+            log.info(
+                "certificate: %s proposed no storage that proves a bound (%s); next %s",
+                solver,
+                exc,
+                solvers[solvers.index(solver) + 1],
+            )
+    status = f"{solver} {res.raw_status.removeprefix('ipm ')}"
     # hinf_norm (python-control's linfnorm) is itself off by up to 2e-5 relative on stiff
     # loops; a proved bound further below it than that means something is wrong
     if gain < (1.0 - FROZEN_NORM_ACCURACY) * frozen:
@@ -186,8 +222,8 @@ def certify(
             f"{frozen:.6g} of its own loops"
         )
     dt = time.perf_counter() - t0
-    say(f"  certificate: induced L2 gain ≤ {gain:.5g} ({res.raw_status}, {dt:.2f} s)")
-    return Certificate(gain, nu, len(rho), worst, min_p, res.raw_status, dt, frozen, g_solver)
+    say(f"  certificate: induced L2 gain ≤ {gain:.5g} ({status}, {dt:.2f} s)")
+    return Certificate(gain, nu, len(rho), worst, min_p, status, dt, frozen, g_solver)
 
 
 def _scaled(loops: list[SS], t: np.ndarray) -> list[SS]:
@@ -470,20 +506,21 @@ class BrlSdp:
         (P_k = T_k' P̃_k T_k)."""
         return [np.asarray(res[p]) for p in self.Pn]
 
-    def minimize_gamma(self) -> Solution:
-        """Minimize γ with every BRL matrix ≼ −margin·I."""
-        return self._solve({self.gamma: 1.0}, {self.t: self.margin})
+    def minimize_gamma(self, solver: str = "clarabel") -> Solution:
+        """Minimize γ with every BRL matrix ≼ −margin·I (solver: see AffineSdp.solve)."""
+        return self._solve({self.gamma: 1.0}, {self.t: self.margin}, solver)
 
-    def maximize_strictness(self, gamma: float) -> Solution:
+    def maximize_strictness(self, gamma: float, solver: str = "clarabel") -> Solution:
         """At γ, maximize t ≤ 1 with every BRL matrix ≼ −t I."""
-        return self._solve({self.t: -1.0}, {self.gamma: gamma})
+        return self._solve({self.t: -1.0}, {self.gamma: gamma}, solver)
 
-    def _solve(self, cost: dict, fixed: dict) -> Solution:
+    def _solve(self, cost: dict, fixed: dict, solver: str) -> Solution:
+        options = SOLVER_OPTIONS if solver == "clarabel" else None
         try:
-            return self.sdp.solve(cost, fixed, upper={self.t: 1.0}, options=SOLVER_OPTIONS)
+            return self.sdp.solve(cost, fixed, upper={self.t: 1.0}, options=options, solver=solver)
         except InfeasibleSdp as exc:
             raise SynthesisError(
-                f"certificate SDP status {exc.status!r} (Clarabel {exc.raw_status}): "
+                f"certificate SDP status {exc.status!r} ({solver} {exc.raw_status}): "
                 + (
                     "no storage function proves a bound; the closed loop may be unstable for "
                     "some admissible ρ(t)"

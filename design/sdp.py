@@ -25,6 +25,8 @@ from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import CLARABEL
 
 from maglev_lpv.errors import SynthesisError
 
+from . import ipm
+
 
 def tr(M: np.ndarray) -> np.ndarray:
     """Transpose of a matrix or of each matrix in a stack."""
@@ -118,8 +120,8 @@ class Solution:
     """One solve of a compiled AffineSdp."""
 
     x: np.ndarray
-    status: str  # cvxpy status (optimal or optimal_inaccurate)
-    raw_status: str  # Clarabel's own status word
+    status: str  # cvxpy's status word (optimal or optimal_inaccurate), for either solver
+    raw_status: str  # the solver's own status word (Clarabel's, or "ipm <ipm.STATUSES word>")
     iterations: int
     solve_s: float
 
@@ -212,17 +214,53 @@ class AffineSdp:
         cons += [x[where[v.offset]] <= bound for v, bound in upper if v.offset in where]
         return cp.Problem(cp.Minimize(cost @ x), cons), x, values, cost, free_idx, fixed_idx
 
+    def _compile_ipm(
+        self, fixed: tuple[Var, ...], upper: tuple[tuple[Var, float], ...]
+    ) -> tuple[list[tuple], np.ndarray, list[int]]:
+        """The LMIs as `ipm.Blocks` data over the free variables, grouped by (size, number of
+        variables touched): per group (idx, F, f0 without the fixed values, the fixed values'
+        coefficients (G, m, m, fixed)); an upper bound is a 1×1 block x − bound ≼ 0."""
+        fixed_idx = [v.offset for v in fixed]
+        free_idx = np.setdiff1d(np.arange(self.size), fixed_idx)
+        where = np.full(self.size, -1)
+        where[free_idx] = np.arange(free_idx.size)
+        groups: dict[tuple[int, int], list] = {}
+        for F, f0, m in self.lmis:
+            F = F.tocsc()
+            support = np.flatnonzero(np.diff(F.indptr))
+            free = support[where[support] >= 0]
+            coef = F[:, free].toarray().T.reshape(free.size, m, m)
+            at_fixed = np.zeros((m * m, len(fixed_idx)))
+            for j, col in enumerate(fixed_idx):
+                if col < F.shape[1]:
+                    at_fixed[:, j] = F[:, col].toarray().ravel()
+            entry = (where[free], coef, f0.reshape(m, m), at_fixed.reshape(m, m, -1))
+            groups.setdefault((m, free.size), []).append(entry)
+        for v, bound in upper:
+            if where[v.offset] >= 0:
+                entry = (where[[v.offset]], np.ones((1, 1, 1)), np.full((1, 1), -bound))
+                groups.setdefault((1, 1), []).append((*entry, np.zeros((1, 1, len(fixed_idx)))))
+        stacked = [
+            tuple(np.stack(parts) for parts in zip(*g, strict=True)) for g in groups.values()
+        ]
+        return stacked, free_idx, fixed_idx
+
     def solve(
         self,
         cost: dict[Var, float],
         fixed: dict[Var, float] | None = None,
         upper: dict[Var, float] | None = None,
         options: dict[str, object] | None = None,
+        solver: str = "clarabel",
     ) -> Solution:
         """Minimize Σ cost[v]·v over the scalars in `cost`, the scalars in `fixed` held at their
         values and those in `upper` kept ≤ their bounds (only scalars: a matrix variable here
-        would be read as its first entry). options: Clarabel settings (DefaultSettings names)."""
+        would be read as its first entry). solver: "clarabel" (through cvxpy; options are
+        Clarabel settings, DefaultSettings names) or "ipm" (`ipm.solve`, without cvxpy; options
+        are its keyword arguments)."""
         fixed, upper = fixed or {}, upper or {}
+        if solver not in ("clarabel", "ipm"):
+            raise ValueError(f"AffineSdp.solve: solver {solver!r} is not one of 'clarabel', 'ipm'")
         for name, given in (("cost", cost), ("fixed", fixed), ("upper", upper)):
             for v in given:
                 if not v.scalar:
@@ -237,20 +275,51 @@ class AffineSdp:
                     f"{upper[v]}: must be <= it"
                 )
         key = (tuple(fixed), tuple(upper.items()))
-        if key not in self._compiled:
-            self._compiled[key] = self._compile(*key)
-        prob, x, values, c, free_idx, fixed_idx = self._compiled[key]
         full_cost = np.zeros(self.size)
         for v, w in cost.items():
             full_cost[v.offset] = w
+        values = np.array([fixed[v] for v in fixed])
+        if solver == "ipm":
+            return self._solve_ipm(key, full_cost, values, options or {})
+        return self._solve_clarabel(key, full_cost, values, options or {})
+
+    def _solve_ipm(
+        self, key: tuple, full_cost: np.ndarray, values: np.ndarray, options: dict
+    ) -> Solution:
+        if ("ipm", key) not in self._compiled:
+            self._compiled["ipm", key] = self._compile_ipm(*key)
+        groups, free_idx, fixed_idx = self._compiled["ipm", key]
+        blocks = [
+            ipm.Blocks(idx, F, f0 + (at_fixed @ values if fixed_idx else 0.0))
+            for idx, F, f0, at_fixed in groups
+        ]
+        res = ipm.solve(full_cost[free_idx], blocks, **options)
+        raw = f"ipm {res.status}"
+        if not res.ok:
+            status = {"infeasible": cp.INFEASIBLE, "unbounded": cp.UNBOUNDED}.get(
+                res.status, cp.SOLVER_ERROR
+            )
+            raise InfeasibleSdp(status, raw)
+        xv = np.zeros(self.size)
+        xv[free_idx] = res.x
+        xv[fixed_idx] = values
+        status = cp.OPTIMAL if res.status == "converged" else cp.OPTIMAL_INACCURATE
+        return Solution(xv, status, raw, res.iterations, res.solve_s)
+
+    def _solve_clarabel(
+        self, key: tuple, full_cost: np.ndarray, values_in: np.ndarray, options: dict
+    ) -> Solution:
+        if key not in self._compiled:
+            self._compiled[key] = self._compile(*key)
+        prob, x, values, c, free_idx, fixed_idx = self._compiled[key]
         c.value = full_cost[free_idx]
         if values is not None:
-            values.value = np.array([fixed[v] for v in fixed])
+            values.value = values_in
         t0 = time.perf_counter()
         try:
             with warnings.catch_warnings():  # inaccurate iterates are verified by the caller
                 warnings.simplefilter("ignore", UserWarning)
-                prob.solve(solver=VerifiedClarabel(), **(options or {}))
+                prob.solve(solver=VerifiedClarabel(), **options)
         except cp.error.SolverError as exc:
             raise SynthesisError(
                 f"Clarabel failed ({exc}); the problem is probably badly scaled: "
@@ -273,11 +342,13 @@ class AffineSdp:
 
 
 class InfeasibleSdp(SynthesisError):
-    """The SDP has no (verified) solution: `status` is cvxpy's word, `raw_status` Clarabel's."""
+    """The SDP has no (verified) solution: `status` is cvxpy's word, `raw_status` the solver's
+    (Clarabel's word, or "ipm <status>")."""
 
     def __init__(self, status: str, raw_status: str) -> None:
         self.status, self.raw_status = status, raw_status
-        super().__init__(f"SDP status {status!r} (Clarabel {raw_status})")
+        solver = "" if raw_status.startswith("ipm") else "Clarabel "
+        super().__init__(f"SDP status {status!r} ({solver}{raw_status})")
 
     @property
     def infeasible(self) -> bool:
