@@ -178,7 +178,8 @@ def certify(
         gain, worst, min_p = brl_gain(
             loops, cases, storage, vertices, brl.node_values(res), factors
         )
-        say(f"  certificate: SDP γ {g_solver:.5g} ({res.raw_status}), proved by its P {gain:.5g}")
+        word = solver_status(solver, res.raw_status)
+        say(f"  certificate: SDP γ {g_solver:.5g} ({word}), proved by its P {gain:.5g}")
         g_start = max(g_solver, frozen)
         for slack in BRL_SLACKS:
             if np.isfinite(gain):
@@ -188,12 +189,11 @@ def certify(
             gain, worst, min_p = brl_gain(
                 loops, cases, storage, vertices, brl.node_values(res), factors
             )
-            say(
-                f"  certificate: at γ {g_solver:.5g} ({res.raw_status}), proved by its P {gain:.5g}"
-            )
+            word = solver_status(solver, res.raw_status)
+            say(f"  certificate: at γ {g_solver:.5g} ({word}), proved by its P {gain:.5g}")
         if not np.isfinite(gain):
             raise SynthesisError(
-                f"certificate does not verify ({solver} {res.raw_status}): no storage function "
+                f"certificate does not verify ({word}): no storage function "
                 f"found proves a bound up to γ = {g_solver:.4g}: smallest eigenvalue of P "
                 f"{min_p:.3g} (must be > 0), largest relative BRL eigenvalue {worst:.3g} (must "
                 "be < 0 beyond rounding)"
@@ -213,7 +213,7 @@ def certify(
                 exc,
                 solvers[solvers.index(solver) + 1],
             )
-    status = f"{solver} {res.raw_status.removeprefix('ipm ')}"
+    status = solver_status(solver, res.raw_status)
     # hinf_norm (python-control's linfnorm) is itself off by up to 2e-5 relative on stiff
     # loops; a proved bound further below it than that means something is wrong
     if gain < (1.0 - FROZEN_NORM_ACCURACY) * frozen:
@@ -224,6 +224,11 @@ def certify(
     dt = time.perf_counter() - t0
     say(f"  certificate: induced L2 gain ≤ {gain:.5g} ({status}, {dt:.2f} s)")
     return Certificate(gain, nu, len(rho), worst, min_p, status, dt, frozen, g_solver)
+
+
+def solver_status(solver: str, raw: str) -> str:
+    """The solver's name and its status word: "clarabel Solved", "ipm converged"."""
+    return raw if raw.startswith(f"{solver} ") else f"{solver} {raw}"
 
 
 def _scaled(loops: list[SS], t: np.ndarray) -> list[SS]:
@@ -520,7 +525,7 @@ class BrlSdp:
             return self.sdp.solve(cost, fixed, upper={self.t: 1.0}, options=options, solver=solver)
         except InfeasibleSdp as exc:
             raise SynthesisError(
-                f"certificate SDP status {exc.status!r} ({solver} {exc.raw_status}): "
+                f"certificate SDP status {exc.status!r} ({solver_status(solver, exc.raw_status)}): "
                 + (
                     "no storage function proves a bound; the closed loop may be unstable for "
                     "some admissible ρ(t)"
