@@ -5,6 +5,7 @@ The split is measured by timing wrappers put around functions of cvxpy and desig
 duration of one measurement (nothing in design/ is changed):
   cvxpy canonicalization  cvxpy.Problem.get_problem_data
   Clarabel                CLARABEL.solve_via_data (Clarabel's own solve time also recorded)
+  IPM                     design.ipm.solve (the certificate's first solver, without cvxpy)
   cvxpy unpack            cvxpy.Problem.unpack_results
   probing                 design.sdp.AffineSdp.nsd (each LMI's coefficients, by probing)
   verification            design.lmi.check_lmis, design.certificate.brl_gain
@@ -28,7 +29,7 @@ import numpy as np
 from benchmarks.timing import Stat, paired, timed
 
 TARGET_DESIGN_S = 5.0  # the paper's 20-point design, certificate included
-LAYERS = ("probing", "canonicalization", "clarabel", "unpack", "verification")
+LAYERS = ("probing", "canonicalization", "clarabel", "ipm", "unpack", "verification")
 
 
 class Instrument:
@@ -74,11 +75,12 @@ class Instrument:
         import cvxpy
         from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import CLARABEL
 
-        from maglev_lpv.design import certificate, hinf, lmi, lpv, sdp
+        from maglev_lpv.design import certificate, hinf, ipm, lmi, lpv, sdp
 
         self._wrap(cvxpy.Problem, "get_problem_data", "canonicalization")
         self._wrap(cvxpy.Problem, "unpack_results", "unpack")
         self._wrap(CLARABEL, "solve_via_data", "clarabel")
+        self._wrap(ipm, "solve", "ipm")
         self._wrap(sdp.AffineSdp, "nsd", "probing")
         self._wrap(lmi, "check_lmis", "verification")
         self._wrap(certificate, "brl_gain", "verification")

@@ -60,11 +60,12 @@ BASELINE_SIMULATE = (
 
 @contextlib.contextmanager
 def certificate_before() -> Iterator[None]:
-    """The certificate SDP as it was posed before: P̃ ⪯ 1e6·I at every node from the start and
-    Clarabel's equilibration on (71 instead of 40 iterations on the paper's design)."""
+    """The certificate SDP as it was posed before: solved by Clarabel alone, with P̃ ⪯ 1e6·I at
+    every node from the start and Clarabel's equilibration on (71 instead of 40 interior-point
+    iterations on the paper's design)."""
     from maglev_lpv.design import certificate
 
-    saved = certificate.SOLVER_OPTIONS, certificate.BrlSdp
+    saved = certificate.SOLVER_OPTIONS, certificate.BrlSdp, certificate.SOLVERS
 
     class Bounded(certificate.BrlSdp):
         def __init__(self, *args: Any) -> None:
@@ -72,10 +73,11 @@ def certificate_before() -> Iterator[None]:
             super().__init__(*head, 1e6 if bound is None else bound, margin)
 
     certificate.SOLVER_OPTIONS, certificate.BrlSdp = {}, Bounded
+    certificate.SOLVERS = ("clarabel",)
     try:
         yield
     finally:
-        certificate.SOLVER_OPTIONS, certificate.BrlSdp = saved
+        certificate.SOLVER_OPTIONS, certificate.BrlSdp, certificate.SOLVERS = saved
 
 
 def _process(cmd: list[str]) -> float:

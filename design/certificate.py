@@ -111,7 +111,7 @@ def certify(
     nodes: np.ndarray | None = None,
     bound: float = 1e6,
     margin: float = 1e-9,
-    solvers: tuple[str, ...] = SOLVERS,
+    solvers: tuple[str, ...] | None = None,
 ) -> Certificate:
     """Proved upper bound on the induced L2 gain of the closed loops `loops` (one per grid ρ
     [rad]) for |ρ̇| ≤ ν [rad/s], with a storage function linear between `nodes` (default the
@@ -129,8 +129,8 @@ def certify(
     (eigenvalues 4e9) and its storage proves a bound 2e-4 above the norm instead of 1e-7, but
     on the paper's design the upper-bound cones only cost time (Clarabel 71 → 40 iterations
     without them, the proved bound 1.7089 → 1.7058). solvers: those that propose the storage,
-    in order; the next is tried when no storage of one proves a bound. Raises SynthesisError
-    if the SDP fails or nothing is proved.
+    in order (default SOLVERS); the next is tried when no storage of one proves a bound.
+    Raises SynthesisError if the SDP fails or nothing is proved.
     """
     say = log.debug
     t0 = time.perf_counter()
@@ -157,6 +157,7 @@ def certify(
     # the proof is about the loops as given (the scaling, rounded, is not a similarity):
     # the state scaling becomes part of each node's coordinates
     factors = [T / t[None, :] for T in riccati]
+    solvers = SOLVERS if solvers is None else solvers
     sdps: dict[float | None, BrlSdp] = {}  # built once, shared by the solvers
 
     def sdp(upper: float | None) -> BrlSdp:

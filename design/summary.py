@@ -135,7 +135,7 @@ def lpv_entry(c: CertifiedLpv) -> dict:
             "rate_bound_rad_s": cert.nu,
             "max_relative_lmi_eig": cert.max_eig_lmi,
             "max_frozen_hinf_on_grid": cert.max_frozen_hinf,
-            "clarabel_status": cert.status,
+            "solver_status": cert.status,
             "solver_gamma": cert.solver_gamma,
             "storage": "piecewise linear between the synthesis grid points",
         },
