@@ -10,8 +10,9 @@ CVXOPT linear and quadratic cone program solvers", 2010, §4) and with the step 
 stopping tests of SDPT3 (Toh, Todd, Tütüncü, "SDPT3 — a MATLAB software package for
 semidefinite programming", 1999). The Schur complement M_ij = Σ_g ⟨R'F_i R, R'F_j R⟩ (W = RR'
 the NT scaling point of block g) is formed per block on the variables the block touches,
-batched over blocks of equal size with numpy, summed into a dense matrix and factored by
-Cholesky: for the certificate SDP (722 variables) that is cheaper than any sparse scheme.
+batched over blocks of equal size with numpy, and summed by a sparse 0/1 matrix into a band
+plus a dense border (`_Normal`: the certificate's node values and its γ, t) or, where the
+coupling is not banded, a dense matrix; either is factored by Cholesky.
 """
 
 from __future__ import annotations
@@ -44,9 +45,9 @@ STEP_MIN, STEP_GAIN = 0.9, 0.09
 # equations; the rest is factored as a band if its bandwidth is at most 1/BAND_FACTOR of its size.
 BORDER_FRACTION = 0.25
 BAND_FACTOR = 3
-# Steps of iterative refinement of each normal-equations solve: M grows ill-conditioned near the
-# optimum, and without them the primal residual rose from 1e-9 to 1e-7 in the last iterations
-# on the certificate of the quartic basis.
+# Steps of iterative refinement of each normal-equations solve (M grows ill-conditioned near the
+# optimum): on the certificate of the quartic basis the last primal residual is 3e-9 with one,
+# 1e-7 without.
 REFINEMENT_STEPS = 1
 STALL_ITERATIONS = 5  # iterations without a better worst relative measure: stalled
 
@@ -251,8 +252,9 @@ def _solve(c: np.ndarray, groups: list[Blocks], max_iterations: int) -> Result:
     touched = np.zeros(n, dtype=bool)
     for g in groups:
         touched[g.idx.ravel()] = True
-    if np.any(b[~touched] != 0):
-        return Result(np.zeros(n), "unbounded", 0, time.perf_counter() - t0, np.nan, np.nan, np.nan)
+    if not groups or np.any(b[~touched] != 0):  # a cost on a variable that no LMI bounds
+        status = "unbounded" if np.any(b[~touched] != 0) else "converged"
+        return Result(np.zeros(n), status, 0, time.perf_counter() - t0, 0.0, 0.0, 0.0)
     normal = _Normal(groups, n)
     degree = sum(g.f0.shape[0] * g.f0.shape[1] for g in groups)
     norm_b = np.linalg.norm(b)
@@ -308,12 +310,11 @@ def _solve(c: np.ndarray, groups: list[Blocks], max_iterations: int) -> Result:
             break
         # rays: X with A(X) ≈ 0, ⟨C, X⟩ < 0 (the LMIs are infeasible), or y with A*(y) + S ≈ 0,
         # b'y > 0 (the cost is unbounded below), each normalized as SDPT3 does
-        normX = np.sqrt(sum(float(np.sum(Xg**2)) for Xg in X))
-        if pobj < 0 and np.linalg.norm(AX) <= TOL_INFEASIBLE * -pobj and normX > 1.0:
+        if pobj < 0 and np.linalg.norm(AX) <= TOL_INFEASIBLE * -pobj:
             status = "infeasible"
             break
         ATyS = np.sqrt(sum(float(np.sum((Cg - R) ** 2)) for Cg, R in zip(C, Rd, strict=True)))
-        if dobj > 0 and ATyS <= TOL_INFEASIBLE * dobj and np.linalg.norm(y) > 1.0:
+        if dobj > 0 and ATyS <= TOL_INFEASIBLE * dobj:
             status = "unbounded"
             break
         if it == max_iterations or since_best > STALL_ITERATIONS:
