@@ -150,10 +150,13 @@ def certify(
     cases = storage.cases(rho)
     vertices = (-nu, nu) if nu > 0 else (0.0,)
     t = osborne([cl[:3] for cl in loops])
-    scaled = _scaled(loops, t)
+    # γ in units of the largest frozen norm (w and z scaled by 1/√frozen; the storage is the
+    # same): a γ of 4e7 next to P̃ ≈ I stalls the IPM's infeasible start
+    unit = frozen if frozen > 0 else 1.0
+    scaled = _scaled(loops, t, unit)
     say(f"  certificate SDP: {len(rho)} grid points × {len(vertices)} rate vertices")
     # the solver works on P_k = T_k' P̃_k T_k, with T_k from each node's Riccati solution
-    riccati = [riccati_factor(scaled[i], 1.2 * norms[i]) for i in at_node]
+    riccati = [riccati_factor(scaled[i], 1.2 * norms[i] / unit) for i in at_node]
     # the proof is about the loops as given (the scaling, rounded, is not a similarity):
     # the state scaling becomes part of each node's coordinates
     factors = [T / t[None, :] for T in riccati]
@@ -175,7 +178,7 @@ def certify(
             say(f"  certificate: storage eigenvalue {largest:.3g} > {bound:g}: again with P̃ ⪯ it")
             brl = sdp(bound)
             res = brl.minimize_gamma(solver)
-        g_solver = res[brl.gamma]
+        g_solver = res[brl.gamma] * unit
         gain, worst, min_p = brl_gain(
             loops, cases, storage, vertices, brl.node_values(res), factors
         )
@@ -186,7 +189,7 @@ def certify(
             if np.isfinite(gain):
                 break
             g_solver = (1.0 + slack) * g_start
-            res = brl.maximize_strictness(g_solver, solver)
+            res = brl.maximize_strictness(g_solver / unit, solver)
             gain, worst, min_p = brl_gain(
                 loops, cases, storage, vertices, brl.node_values(res), factors
             )
@@ -232,10 +235,13 @@ def solver_status(solver: str, raw: str) -> str:
     return raw if raw.startswith(f"{solver} ") else f"{solver} {raw}"
 
 
-def _scaled(loops: list[SS], t: np.ndarray) -> list[SS]:
-    """The loops in the state coordinates x = diag(t) x̃ (rounded: for the solver only)."""
+def _scaled(loops: list[SS], t: np.ndarray, unit: float) -> list[SS]:
+    """The loops in the state coordinates x = diag(t) x̃ and with w, z scaled by 1/√unit, so
+    that their gains are in units of `unit` (rounded: for the solver only)."""
+    r = 1.0 / np.sqrt(unit)
     return [
-        (A * t[None, :] / t[:, None], B / t[:, None], C * t[None, :], D) for A, B, C, D in loops
+        (A * t[None, :] / t[:, None], B * r / t[:, None], C * (r * t[None, :]), D / unit)
+        for A, B, C, D in loops
     ]
 
 

@@ -193,9 +193,17 @@ class _Normal:
             self.assembly.append(_assembly(t.ravel(), self.size))
 
     def factor(self, blocks: list[np.ndarray], untouched: np.ndarray) -> None:
-        """Sum the blocks' Schur complements (G, p, p) into M and factor it (LinAlgError if
-        M is not numerically positive definite: the iteration then stops)."""
+        """Sum the blocks' Schur complements (G, p, p) into M and factor it: by Cholesky, or
+        where that fails (M is numerically indefinite close to the optimum) by LU of the dense
+        M; LinAlgError if that fails too."""
         M = sum(a @ B.ravel() for a, B in zip(self.assembly, blocks, strict=True))
+        self.lu = None
+        try:
+            self._cholesky(M, untouched)
+        except np.linalg.LinAlgError:
+            self.lu = scipy.linalg.lu_factor(self._dense(M), check_finite=False)
+
+    def _cholesky(self, M: np.ndarray, untouched: np.ndarray) -> None:
         if not self.banded:
             M = M.reshape(self.n, self.n)
             M[untouched, untouched] = 1.0  # variables in no block: their step is 0
@@ -214,8 +222,28 @@ class _Normal:
                 D - self.Bm.T @ self.Y, lower=True, check_finite=False
             )
 
+    def _dense(self, M: np.ndarray) -> np.ndarray:
+        """M (as `_cholesky` left it) as a dense matrix over the variables in `order`."""
+        if not self.banded:
+            return M.reshape(self.n, self.n)[np.ix_(self.order, self.order)]
+        ni, k, w = self.ni, self.k, self.width
+        band = (w + 1) * ni
+        ab = M[:band].reshape(w + 1, ni)
+        out = np.zeros((self.n, self.n))
+        for d in range(w + 1):
+            i = np.arange(ni - d)
+            out[i + d, i] = out[i, i + d] = ab[d, : ni - d]
+        out[:ni, ni:] = M[band : band + ni * k].reshape(ni, k)
+        out[ni:, :ni] = out[:ni, ni:].T
+        out[ni:, ni:] = M[band + ni * k : band + ni * k + k * k].reshape(k, k)
+        return out
+
     def solve(self, r: np.ndarray) -> np.ndarray:
         """M⁻¹ r."""
+        if self.lu is not None:
+            out = np.empty(self.n)
+            out[self.order] = scipy.linalg.lu_solve(self.lu, r[self.order], check_finite=False)
+            return out
         if not self.banded:
             return scipy.linalg.cho_solve(self.chol, r, check_finite=False)
         z = scipy.linalg.cho_solve_banded((self.L, True), r[self.inner], check_finite=False)

@@ -55,9 +55,7 @@ def test_ipm_matches_clarabel_on_random_chains(seed):
     sdp, gamma, _ = chain(seed)
     cl = sdp.solve({gamma: 1.0}, solver="clarabel")
     res = sdp.solve({gamma: 1.0}, solver="ipm")
-    # "inaccurate": stopped (its normal equations no longer positive definite) within
-    # ipm.TOL_INACCURATE, still to be verified like Clarabel's inaccurate answers
-    assert res.raw_status in ("ipm converged", "ipm inaccurate")
+    assert res.status == "optimal" and res.raw_status == "ipm converged"
     assert abs(res[gamma] - cl[gamma]) <= 1e-6 * (1 + abs(cl[gamma]))
     for M in lmi_values(sdp, res.x):
         assert np.linalg.eigvalsh(0.5 * (M + M.T))[-1] <= 1e-7 * max(1.0, np.abs(M).max())
@@ -77,7 +75,8 @@ def test_fixed_scalars_and_upper_bounds_are_honoured():
     assert res[gamma] == fixed[gamma] and res[t] == pytest.approx(2.5, abs=1e-6)
 
 
-def test_banded_normal_equations_solve_the_dense_system():
+@pytest.mark.parametrize("definite", [True, False])
+def test_banded_normal_equations_solve_the_dense_system(definite):
     sdp, gamma, _ = chain(4, nodes=12)
     groups, free_idx, _ = sdp._compile_ipm((), ())
     blocks = [ipm.Blocks(idx, F, f0) for idx, F, f0, _ in groups]
@@ -89,10 +88,12 @@ def test_banded_normal_equations_solve_the_dense_system():
     for b in blocks:
         G, p = b.idx.shape
         V = rng.standard_normal((G, p, p + 2))
-        schur.append(V @ np.swapaxes(V, -1, -2))
+        # not definite: Cholesky fails and the dense LU of the same M is used
+        schur.append(V @ np.swapaxes(V, -1, -2) - (0.0 if definite else 3.0) * np.eye(p))
         for g in range(G):
             dense[np.ix_(b.idx[g], b.idx[g])] += schur[-1][g]
     normal.factor(schur, np.zeros(n, dtype=bool))
+    assert (normal.lu is None) == definite
     r = rng.standard_normal(n)
     np.testing.assert_allclose(normal.solve(r), np.linalg.solve(dense, r), rtol=1e-8, atol=1e-10)
 
@@ -118,9 +119,10 @@ def test_unknown_solver_is_refused():
         sdp.solve({gamma: 1.0}, solver="mosek")
 
 
-def test_stiff_certificate_stays_exact_and_names_its_solver():
+def test_ipm_proves_the_stiff_loop_as_tightly():
+    # γ 4e7 next to P̃ ≈ I: posed in units of the frozen norm, the IPM proposes the storage
     cert = certify([STIFF], np.array([0.0]), 0.0)
-    assert cert.status.split()[0] in ("ipm", "clarabel")
+    assert cert.status == "ipm converged"
     assert float(dc_gain(STIFF)) <= cert.gamma <= (1 + 1e-6) * float(dc_gain(STIFF))
 
 
