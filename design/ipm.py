@@ -345,8 +345,8 @@ def _solve(c: np.ndarray, groups: list[Blocks], max_iterations: int) -> Result:
         if dobj > 0 and ATyS <= TOL_INFEASIBLE * dobj:
             status = "unbounded"
             break
-        if it == max_iterations or since_best > STALL_ITERATIONS:
-            status = "max_iterations" if it == max_iterations else "stalled"
+        if it == max_iterations or since_best > STALL_ITERATIONS:  # stalled: a numerical failure
+            status = "max_iterations" if it == max_iterations else "numerical_failure"
             break
         try:
             step = _step(groups, normal, X, S, y, rp, Rd, xs / degree, degree, ~touched)
@@ -360,8 +360,6 @@ def _solve(c: np.ndarray, groups: list[Blocks], max_iterations: int) -> Result:
         x, relp, reld, relgap = best
     else:
         x = y
-    if status == "stalled":
-        status = "numerical_failure"
     return Result(x, status, it, time.perf_counter() - t0, relp, reld, relgap)
 
 

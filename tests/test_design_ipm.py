@@ -136,3 +136,10 @@ def test_certificate_falls_back_to_clarabel_when_the_ipm_fails(monkeypatch, capl
     assert cert.status.startswith("clarabel ")
     assert "ipm proposed no storage that proves a bound" in caplog.text
     assert "ipm numerical_failure" in caplog.text
+
+
+def test_an_ipm_that_runs_out_of_iterations_raises_its_status():
+    sdp, gamma, _ = chain(0)
+    with pytest.raises(InfeasibleSdp, match=r"'solver_error' \(ipm max_iterations\)") as exc:
+        sdp.solve({gamma: 1.0}, solver="ipm", options={"max_iterations": 3})
+    assert not exc.value.infeasible
