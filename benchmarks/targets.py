@@ -60,12 +60,13 @@ BASELINE_SIMULATE = (
 
 @contextlib.contextmanager
 def certificate_before() -> Iterator[None]:
-    """The certificate SDP as it was posed before: solved by Clarabel alone, with P̃ ⪯ 1e6·I at
-    every node from the start and Clarabel's equilibration on (71 instead of 40 interior-point
-    iterations on the paper's design)."""
+    """The certificate SDP as it was posed before: solved by Clarabel alone, γ in the loops'
+    own units, with P̃ ⪯ 1e6·I at every node from the start and Clarabel's equilibration on
+    (71 instead of 40 interior-point iterations on the paper's design)."""
     from maglev_lpv.design import certificate
 
-    saved = certificate.SOLVER_OPTIONS, certificate.BrlSdp, certificate.SOLVERS
+    names = ("SOLVER_OPTIONS", "BrlSdp", "SOLVERS", "FROZEN_UNITS")
+    saved = {name: getattr(certificate, name) for name in names}
 
     class Bounded(certificate.BrlSdp):
         def __init__(self, *args: Any) -> None:
@@ -73,11 +74,12 @@ def certificate_before() -> Iterator[None]:
             super().__init__(*head, 1e6 if bound is None else bound, margin)
 
     certificate.SOLVER_OPTIONS, certificate.BrlSdp = {}, Bounded
-    certificate.SOLVERS = ("clarabel",)
+    certificate.SOLVERS, certificate.FROZEN_UNITS = ("clarabel",), False
     try:
         yield
     finally:
-        certificate.SOLVER_OPTIONS, certificate.BrlSdp, certificate.SOLVERS = saved
+        for name, value in saved.items():
+            setattr(certificate, name, value)
 
 
 def _process(cmd: list[str]) -> float:

@@ -45,6 +45,9 @@ SOLVER_OPTIONS: dict[str, object] = {"equilibrate_enable": False}
 # structure (several times faster than Clarabel on the paper's design); Clarabel is the fallback
 # when no storage of the IPM proves a bound.
 SOLVERS = ("ipm", "clarabel")
+# The SDP's γ in units of the largest frozen norm (w and z scaled by 1/√norm; the storage is the
+# same): on the stiff test loops a γ of 4e7 next to P̃ ≈ I stalls the IPM's infeasible start.
+FROZEN_UNITS = True
 # relative accuracy of hinf_norm, against which a proved bound is cross-checked (measured:
 # python-control's linfnorm over- and underestimates stiff loops by up to 1.8e-5; against a
 # 50-digit peak of σ_max: 1.2e-7 low on the pointing and slewing loops, and against the exact
@@ -150,9 +153,7 @@ def certify(
     cases = storage.cases(rho)
     vertices = (-nu, nu) if nu > 0 else (0.0,)
     t = osborne([cl[:3] for cl in loops])
-    # γ in units of the largest frozen norm (w and z scaled by 1/√frozen; the storage is the
-    # same): a γ of 4e7 next to P̃ ≈ I stalls the IPM's infeasible start
-    unit = frozen if frozen > 0 else 1.0
+    unit = frozen if FROZEN_UNITS and frozen > 0 else 1.0
     scaled = _scaled(loops, t, unit)
     say(f"  certificate SDP: {len(rho)} grid points × {len(vertices)} rate vertices")
     # the solver works on P_k = T_k' P̃_k T_k, with T_k from each node's Riccati solution
