@@ -274,6 +274,13 @@ def _solve(c: np.ndarray, groups: list[Blocks], max_iterations: int) -> Result:
     t0 = time.perf_counter()
     n = c.size
     b = -np.asarray(c, dtype=float)
+    # blocks that touch no variable are constants (an LMI in fixed values only): they hold or not
+    for g in groups:
+        if g.idx.shape[1] == 0:
+            M = _sym(g.f0)
+            if np.any(np.linalg.eigvalsh(M)[:, -1] > TOL * np.maximum(1.0, np.abs(M).max())):
+                return Result(np.zeros(n), "infeasible", 0, time.perf_counter() - t0, *[np.nan] * 3)
+    groups = [g for g in groups if g.idx.shape[1] > 0]
     C = [-_sym(g.f0) for g in groups]
     F = [_sym(g.F) for g in groups]
     groups = [Blocks(g.idx, Fg, g.f0) for g, Fg in zip(groups, F, strict=True)]

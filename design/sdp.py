@@ -8,6 +8,8 @@ instead of a tree of thousands of matrix products: it compiles in a fraction of 
 the compiled problem is re-solved with new Parameter values (cvxpy DPP) where only the
 objective or a scalar bound changes (γ, the back-off, the certificate's slack ladder).
 The same numpy functions verify the solution afterwards, so what is checked is what was solved.
+`solve(..., solver="ipm")` hands the same coefficients, grouped by LMI size, to `design.ipm`
+instead, without cvxpy.
 """
 
 from __future__ import annotations

@@ -113,6 +113,17 @@ def test_infeasible_lmis_get_a_clear_status():
     assert exc.value.infeasible and clarabel.value.infeasible
 
 
+def test_an_lmi_in_fixed_scalars_only_is_checked_as_a_constant():
+    sdp = AffineSdp()
+    g, x = sdp.scalar(), sdp.scalar()
+    I2 = np.eye(2)
+    sdp.nsd(lambda g: -scal(g) * I2, [g])  # g ≥ 0: a constant once g is fixed
+    sdp.nsd(lambda x, g: scal(g - x) * I2, [x, g])  # x ≥ g
+    assert sdp.solve({x: 1.0}, fixed={g: 0.5}, solver="ipm")[x] == pytest.approx(0.5, abs=1e-7)
+    with pytest.raises(InfeasibleSdp, match="ipm infeasible"):
+        sdp.solve({x: 1.0}, fixed={g: -0.5}, solver="ipm")
+
+
 def test_unknown_solver_is_refused():
     sdp, gamma, _ = chain(0, nodes=2)
     with pytest.raises(ValueError, match="solver 'mosek' is not one of 'clarabel', 'ipm'"):
