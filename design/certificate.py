@@ -41,6 +41,13 @@ EPS = np.finfo(float).eps
 # constraints) slows these SDPs, posed in each node's Riccati coordinates already: measured on
 # the paper's design without an upper bound on P, 49 → 40 interior-point iterations.
 SOLVER_OPTIONS: dict[str, object] = {"equilibrate_enable": False}
+# The solvers that propose a storage, in order: design.ipm exploits the SDP's block-tridiagonal
+# structure (several times faster than Clarabel on the paper's design); Clarabel is the fallback
+# when no storage of the IPM proves a bound.
+SOLVERS = ("ipm", "clarabel")
+# The SDP's γ in units of the largest frozen norm (w and z scaled by 1/√norm; the storage is the
+# same): on the stiff test loops a γ of 4e7 next to P̃ ≈ I stalls the IPM's infeasible start.
+FROZEN_UNITS = True
 # relative accuracy of hinf_norm, against which a proved bound is cross-checked (measured:
 # python-control's linfnorm over- and underestimates stiff loops by up to 1.8e-5; against a
 # 50-digit peak of σ_max: 1.2e-7 low on the pointing and slewing loops, and against the exact
@@ -61,7 +68,7 @@ class Certificate:
     grid_points: int
     max_eig_lmi: float  # largest BRL eigenvalue at γ relative to its matrix's norm (< 0)
     min_eig_P: float
-    status: str  # Clarabel's status word of the solve whose storage proved γ
+    status: str  # solver and its status word of the solve whose storage proved γ ("ipm converged")
     solve_time_s: float
     max_frozen_hinf: float  # largest frozen H∞ norm of the loops (γ can be no smaller)
     solver_gamma: float = float("nan")  # the γ that SDP solve was asked for or returned
@@ -107,6 +114,7 @@ def certify(
     nodes: np.ndarray | None = None,
     bound: float = 1e6,
     margin: float = 1e-9,
+    solvers: tuple[str, ...] | None = None,
 ) -> Certificate:
     """Proved upper bound on the induced L2 gain of the closed loops `loops` (one per grid ρ
     [rad]) for |ρ̇| ≤ ν [rad/s], with a storage function linear between `nodes` (default the
@@ -123,8 +131,9 @@ def certify(
     exceeds that: on a stiff loop the solver then wanders along P̃'s unbounded directions
     (eigenvalues 4e9) and its storage proves a bound 2e-4 above the norm instead of 1e-7, but
     on the paper's design the upper-bound cones only cost time (Clarabel 71 → 40 iterations
-    without them, the proved bound 1.7089 → 1.7058). Raises SynthesisError if the SDP fails
-    or nothing is proved.
+    without them, the proved bound 1.7089 → 1.7058). solvers: those that propose the storage,
+    in order (default SOLVERS); the next is tried when no storage of one proves a bound.
+    Raises SynthesisError if the SDP fails or nothing is proved.
     """
     say = log.debug
     t0 = time.perf_counter()
@@ -144,40 +153,72 @@ def certify(
     cases = storage.cases(rho)
     vertices = (-nu, nu) if nu > 0 else (0.0,)
     t = osborne([cl[:3] for cl in loops])
-    scaled = _scaled(loops, t)
+    unit = frozen if FROZEN_UNITS and frozen > 0 else 1.0
+    scaled = _scaled(loops, t, unit)
     say(f"  certificate SDP: {len(rho)} grid points × {len(vertices)} rate vertices")
     # the solver works on P_k = T_k' P̃_k T_k, with T_k from each node's Riccati solution
-    riccati = [riccati_factor(scaled[i], 1.2 * norms[i]) for i in at_node]
-    brl = BrlSdp(scaled, cases, storage, vertices, riccati, None, margin)
-    res = brl.minimize_gamma()
-    largest = max(float(np.linalg.eigvalsh(P)[-1]) for P in brl.node_values(res))
-    if largest > bound:
-        say(f"  certificate: storage eigenvalue {largest:.3g} > {bound:g}: again with P̃ ⪯ it")
-        brl = BrlSdp(scaled, cases, storage, vertices, riccati, bound, margin)
-        res = brl.minimize_gamma()
+    riccati = [riccati_factor(scaled[i], 1.2 * norms[i] / unit) for i in at_node]
     # the proof is about the loops as given (the scaling, rounded, is not a similarity):
     # the state scaling becomes part of each node's coordinates
     factors = [T / t[None, :] for T in riccati]
-    g_solver = res[brl.gamma]
-    gain, worst, min_p = brl_gain(loops, cases, storage, vertices, brl.node_values(res), factors)
-    say(f"  certificate: SDP γ {g_solver:.5g} ({res.raw_status}), proved by its P {gain:.5g}")
-    g_start = max(g_solver, frozen)
-    for slack in BRL_SLACKS:
-        if np.isfinite(gain):
-            break
-        g_solver = (1.0 + slack) * g_start
-        res = brl.maximize_strictness(g_solver)
+    solvers = SOLVERS if solvers is None else solvers
+    sdps: dict[float | None, BrlSdp] = {}  # built once, shared by the solvers
+
+    def sdp(upper: float | None) -> BrlSdp:
+        if upper not in sdps:
+            sdps[upper] = BrlSdp(scaled, cases, storage, vertices, riccati, upper, margin)
+        return sdps[upper]
+
+    def propose(solver: str) -> tuple[float, float, float, Solution, float]:
+        """(proved γ, worst, min_p, the solve whose storage proved it, its γ) with storage
+        proposed by `solver`; raises SynthesisError if none proves a bound."""
+        brl = sdp(None)
+        res = brl.minimize_gamma(solver)
+        largest = max(float(np.linalg.eigvalsh(P)[-1]) for P in brl.node_values(res))
+        if largest > bound:
+            say(f"  certificate: storage eigenvalue {largest:.3g} > {bound:g}: again with P̃ ⪯ it")
+            brl = sdp(bound)
+            res = brl.minimize_gamma(solver)
+        g_solver = res[brl.gamma] * unit
         gain, worst, min_p = brl_gain(
             loops, cases, storage, vertices, brl.node_values(res), factors
         )
-        say(f"  certificate: at γ {g_solver:.5g} ({res.raw_status}), proved by its P {gain:.5g}")
-    if not np.isfinite(gain):
-        raise SynthesisError(
-            f"certificate does not verify (Clarabel {res.raw_status}): no storage function found "
-            f"proves a bound up to γ = {g_solver:.4g}: smallest eigenvalue of P {min_p:.3g} "
-            f"(must be > 0), largest relative BRL eigenvalue {worst:.3g} (must be < 0 beyond "
-            "rounding)"
-        )
+        word = solver_status(solver, res.raw_status)
+        say(f"  certificate: SDP γ {g_solver:.5g} ({word}), proved by its P {gain:.5g}")
+        g_start = max(g_solver, frozen)
+        for slack in BRL_SLACKS:
+            if np.isfinite(gain):
+                break
+            g_solver = (1.0 + slack) * g_start
+            res = brl.maximize_strictness(g_solver / unit, solver)
+            gain, worst, min_p = brl_gain(
+                loops, cases, storage, vertices, brl.node_values(res), factors
+            )
+            word = solver_status(solver, res.raw_status)
+            say(f"  certificate: at γ {g_solver:.5g} ({word}), proved by its P {gain:.5g}")
+        if not np.isfinite(gain):
+            raise SynthesisError(
+                f"certificate does not verify ({word}): no storage function "
+                f"found proves a bound up to γ = {g_solver:.4g}: smallest eigenvalue of P "
+                f"{min_p:.3g} (must be > 0), largest relative BRL eigenvalue {worst:.3g} (must "
+                "be < 0 beyond rounding)"
+            )
+        return gain, worst, min_p, res, g_solver
+
+    for solver in solvers:
+        try:
+            gain, worst, min_p, res, g_solver = propose(solver)
+            break
+        except SynthesisError as exc:
+            if solver == solvers[-1]:
+                raise
+            log.info(
+                "certificate: %s proposed no storage that proves a bound (%s); next %s",
+                solver,
+                exc,
+                solvers[solvers.index(solver) + 1],
+            )
+    status = solver_status(solver, res.raw_status)
     # hinf_norm (python-control's linfnorm) is itself off by up to 2e-5 relative on stiff
     # loops; a proved bound further below it than that means something is wrong
     if gain < (1.0 - FROZEN_NORM_ACCURACY) * frozen:
@@ -186,14 +227,22 @@ def certify(
             f"{frozen:.6g} of its own loops"
         )
     dt = time.perf_counter() - t0
-    say(f"  certificate: induced L2 gain ≤ {gain:.5g} ({res.raw_status}, {dt:.2f} s)")
-    return Certificate(gain, nu, len(rho), worst, min_p, res.raw_status, dt, frozen, g_solver)
+    say(f"  certificate: induced L2 gain ≤ {gain:.5g} ({status}, {dt:.2f} s)")
+    return Certificate(gain, nu, len(rho), worst, min_p, status, dt, frozen, g_solver)
 
 
-def _scaled(loops: list[SS], t: np.ndarray) -> list[SS]:
-    """The loops in the state coordinates x = diag(t) x̃ (rounded: for the solver only)."""
+def solver_status(solver: str, raw: str) -> str:
+    """The solver's name and its status word: "clarabel Solved", "ipm converged"."""
+    return raw if raw.startswith(f"{solver} ") else f"{solver} {raw}"
+
+
+def _scaled(loops: list[SS], t: np.ndarray, unit: float) -> list[SS]:
+    """The loops in the state coordinates x = diag(t) x̃ and with w, z scaled by 1/√unit, so
+    that their gains are in units of `unit` (rounded: for the solver only)."""
+    r = 1.0 / np.sqrt(unit)
     return [
-        (A * t[None, :] / t[:, None], B / t[:, None], C * t[None, :], D) for A, B, C, D in loops
+        (A * t[None, :] / t[:, None], B * r / t[:, None], C * (r * t[None, :]), D / unit)
+        for A, B, C, D in loops
     ]
 
 
@@ -470,20 +519,21 @@ class BrlSdp:
         (P_k = T_k' P̃_k T_k)."""
         return [np.asarray(res[p]) for p in self.Pn]
 
-    def minimize_gamma(self) -> Solution:
-        """Minimize γ with every BRL matrix ≼ −margin·I."""
-        return self._solve({self.gamma: 1.0}, {self.t: self.margin})
+    def minimize_gamma(self, solver: str = "clarabel") -> Solution:
+        """Minimize γ with every BRL matrix ≼ −margin·I (solver: see AffineSdp.solve)."""
+        return self._solve({self.gamma: 1.0}, {self.t: self.margin}, solver)
 
-    def maximize_strictness(self, gamma: float) -> Solution:
+    def maximize_strictness(self, gamma: float, solver: str = "clarabel") -> Solution:
         """At γ, maximize t ≤ 1 with every BRL matrix ≼ −t I."""
-        return self._solve({self.t: -1.0}, {self.gamma: gamma})
+        return self._solve({self.t: -1.0}, {self.gamma: gamma}, solver)
 
-    def _solve(self, cost: dict, fixed: dict) -> Solution:
+    def _solve(self, cost: dict, fixed: dict, solver: str) -> Solution:
+        options = SOLVER_OPTIONS if solver == "clarabel" else None
         try:
-            return self.sdp.solve(cost, fixed, upper={self.t: 1.0}, options=SOLVER_OPTIONS)
+            return self.sdp.solve(cost, fixed, upper={self.t: 1.0}, options=options, solver=solver)
         except InfeasibleSdp as exc:
             raise SynthesisError(
-                f"certificate SDP status {exc.status!r} (Clarabel {exc.raw_status}): "
+                f"certificate SDP status {exc.status!r} ({solver_status(solver, exc.raw_status)}): "
                 + (
                     "no storage function proves a bound; the closed loop may be unstable for "
                     "some admissible ρ(t)"
