@@ -7,10 +7,28 @@ from __future__ import annotations
 import multiprocessing
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, Generic, TypeVar
 
 T = TypeVar("T")
+
+
+def shared_counter() -> Any:
+    """A counter for run_shared, shared with the processes forked after it is made."""
+    return multiprocessing.get_context("fork").Value("i", 0)
+
+
+def run_shared(jobs: Sequence[Callable[[], T]], counter: Any) -> dict[int, T]:
+    """Call the jobs whose index the shared counter hands out next, until none is left: every
+    process that shares the counter takes its share. {index: value} of those called here."""
+    done = {}
+    while True:
+        with counter.get_lock():
+            k = counter.value
+            counter.value += 1
+        if k >= len(jobs):
+            return done
+        done[k] = jobs[k]()
 
 
 def can_fork() -> bool:

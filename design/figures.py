@@ -28,8 +28,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .analysis import BLOCKS, four_block, weight_bounds  # noqa: E402
-from .hinf import SS  # noqa: E402
-from .plant import NOMINAL_PLANT, MagLevPlant  # noqa: E402
+from .background import run_shared, shared_counter  # noqa: E402
+from .plant import NOMINAL_PLANT, SS, MagLevPlant  # noqa: E402
 from .weights import DesignPoint, ScheduledWeights  # noqa: E402
 
 DPI = 150
@@ -300,22 +300,10 @@ def job_path(job: functools.partial) -> Path:
     return paths[0]
 
 
-def _draw_next(jobs: Sequence[Job], counter: Any) -> dict[int, Path]:
-    """Draw the jobs whose index the shared counter hands out next, until none is left."""
-    done = {}
-    while True:
-        with counter.get_lock():
-            k = counter.value
-            counter.value += 1
-        if k >= len(jobs):
-            return done
-        done[k] = jobs[k]()
-
-
 def _child(jobs: Sequence[Job], counter: Any, conn: Any) -> None:
     """Forked helper of render: its share of the jobs, the paths (or the exception) sent back."""
     try:
-        conn.send(_draw_next(jobs, counter))
+        conn.send(run_shared(jobs, counter))
     except BaseException as exc:  # noqa: BLE001  (re-raised in the parent)
         conn.send(exc)
     finally:
@@ -337,13 +325,13 @@ def render(jobs: Sequence[Job]) -> list[Path]:
     ):
         return [job() for job in jobs]
     ctx = multiprocessing.get_context("fork")
-    counter = ctx.Value("i", 0)
+    counter = shared_counter()
     receive, send = ctx.Pipe(duplex=False)
     child = ctx.Process(target=_child, args=(jobs, counter, send), daemon=True)
     child.start()
     send.close()
     try:
-        done = _draw_next(jobs, counter)
+        done = run_shared(jobs, counter)
         theirs = receive.recv()
     finally:
         receive.close()

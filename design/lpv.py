@@ -13,9 +13,11 @@ Steps (the paper's section "Controller Synthesis"):
 from __future__ import annotations
 
 import logging
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -23,7 +25,7 @@ from maglev_lpv.errors import SynthesisError
 
 from .analysis import loop_margins
 from .artifacts import ControllerTable
-from .background import Background, can_fork
+from .background import Background, can_fork, run_shared, shared_counter
 from .certificate import Certificate, certify
 from .genplant import GenPlant, Scaling, generalized_plant
 from .hinf import STORAGE_BOUND, closed_loop, design_scaling, hinf_norm
@@ -298,22 +300,28 @@ def dense_checks(
     return DenseChecks(rho, norms, poles, lpv_margins(plant, table, rho))
 
 
+FigureJobs = Callable[[LpvDesign, DenseChecks | None, Path], list[Callable[[], Path]]]
+"""Figure jobs (each draws one PNG into the folder given and returns its path) of an LPV design
+before its certificate: with its dense checks those that need them, with None the others."""
+
+
 def checked_lpv(
     plant: MagLevPlant,
     weights: ScheduledWeights,
     settings: DesignSettings = PAPER_DESIGN,
     frozen_gamma: np.ndarray | Callable[[], np.ndarray] | None = None,
     parallel: bool = True,
-    draw: Callable[[LpvDesign, DenseChecks | None], dict[str, bytes]] | None = None,
+    draw: FigureJobs | None = None,
 ) -> CertifiedLpv:
     """LPV synthesis with settings.basis, its certificate and dense checks, whether or not they
     pass (`check_failure` says; certified_lpv refuses). frozen_gamma: the frozen LTI optima on
     the synthesis grid, if known (or a function that returns them: synthesize_lpv). parallel:
     the dense checks run in a forked child while this process certifies (design.background;
-    the results are the same). draw: the figures that need no certificate (file name → PNG
-    bytes), drawn while the certificate runs: draw(design, None) those that need no dense checks
-    either, in a second child; draw(design, checks) those that need them, in the first child
-    after the checks. Kept as `drawn` (only when the children are forked)."""
+    the results are the same). draw: the figures that need no certificate, as jobs writing into
+    the folder given: draw(design, checks, folder) those that need the dense checks,
+    draw(design, None, folder) the others. The child draws the first after its checks, then it
+    and this process (after the certificate) share the others; kept as `drawn` (file name →
+    PNG bytes; only when the child is forked)."""
     d = synthesize_lpv(
         plant,
         weights,
@@ -328,33 +336,39 @@ def checked_lpv(
     )
     dense = np.linspace(weights.rho_p, weights.rho_a, settings.check_points)
     draw = draw if parallel and can_fork() else None
+    with tempfile.TemporaryDirectory(prefix="maglev_figures_") as tmp:
+        folder = Path(tmp)
+        shared = draw(d, None, folder) if draw else []
+        counter = shared_counter() if draw else None
 
-    def checks_and_figures() -> tuple[DenseChecks, float, dict[str, bytes]]:
-        t0 = time.perf_counter()
-        checks = dense_checks(plant, weights, d.table, dense)
-        seconds = time.perf_counter() - t0
-        return checks, seconds, draw(d, checks) if draw else {}
+        def checks_and_figures() -> tuple[DenseChecks, float]:
+            t0 = time.perf_counter()
+            checks = dense_checks(plant, weights, d.table, dense)
+            seconds = time.perf_counter() - t0
+            if draw:  # then the figures that need the checks, then its share of the others
+                for job in draw(d, checks, folder):
+                    job()
+                run_shared(shared, counter)
+            return checks, seconds
 
-    beside = Background(checks_and_figures, fork=parallel)
-    # the figures take longer than the checks (and, with a fast solve, the certificate)
-    figures_beside = Background(lambda: draw(d, None)) if draw and beside.forked else None
-    t1 = time.perf_counter()
-    cert_rho = certificate_grid(d.rho_grid)
-    cert = certify_design(plant, weights, d, rho=cert_rho)
-    d.times["certificate_s"] = time.perf_counter() - t1
-    log.info(
-        "LPV: certificate on %d ρ: induced L2 gain ≤ %.5g (largest frozen norm there %.5g; %s, "
-        "%.1f s)",
-        cert_rho.size,
-        cert.gamma,
-        cert.max_frozen_hinf,
-        cert.status,
-        d.times["certificate_s"],
-    )
-
-    checks, d.times["dense_checks_s"], drawn = beside.result()
-    if figures_beside is not None:
-        drawn = {**figures_beside.result(), **drawn}
+        beside = Background(checks_and_figures, fork=parallel)
+        t1 = time.perf_counter()
+        cert_rho = certificate_grid(d.rho_grid)
+        cert = certify_design(plant, weights, d, rho=cert_rho)
+        d.times["certificate_s"] = time.perf_counter() - t1
+        log.info(
+            "LPV: certificate on %d ρ: induced L2 gain ≤ %.5g (largest frozen norm there %.5g; "
+            "%s, %.1f s)",
+            cert_rho.size,
+            cert.gamma,
+            cert.max_frozen_hinf,
+            cert.status,
+            d.times["certificate_s"],
+        )
+        if draw and beside.forked:  # the figures take longer than the checks: draw a share
+            run_shared(shared, counter)
+        checks, d.times["dense_checks_s"] = beside.result()
+        drawn = {path.name: path.read_bytes() for path in sorted(folder.glob("*.png"))}
     log.info(
         "LPV: dense grid (%d points): max frozen ‖F_l‖∞ = %.4g, min PM = %.2f°, "
         "min |GM| = %.2f dB (%.1f s%s)",
@@ -390,7 +404,7 @@ def certified_lpv(
     settings: DesignSettings = PAPER_DESIGN,
     frozen_gamma: np.ndarray | Callable[[], np.ndarray] | None = None,
     parallel: bool = True,
-    draw: Callable[[LpvDesign, DenseChecks | None], dict[str, bytes]] | None = None,
+    draw: FigureJobs | None = None,
 ) -> CertifiedLpv:
     """LPV synthesis, certificate and dense checks; raises SynthesisError unless all pass.
 

@@ -18,7 +18,6 @@ import dataclasses
 import functools
 import logging
 import math
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -147,22 +146,21 @@ class Design:
         parts = (self.plant, self.weights, self.settings, self.lti, self.frozen_grid, self.lpv)
         return tuple(map(id, parts))
 
-    def draw_beside(self, d: LpvDesign, dense: DenseChecks | None) -> dict[str, bytes]:
-        """Figures of this design with the LPV design `d` before its certificate (file name →
-        PNG bytes), one after the other: with dense None those that need no dense checks
-        either, else those that need them (run_design calls both, each in a child process
-        while this process certifies)."""
+    def jobs_beside(
+        self, d: LpvDesign, dense: DenseChecks | None, folder: Path
+    ) -> list[figures.Job]:
+        """The figure jobs of this design with the LPV design `d` before its certificate,
+        writing into `folder`: with dense None those that need no dense checks either, else
+        those that need them (checked_lpv draws them while this process certifies)."""
 
         def jobs(checks: DenseChecks | None) -> list[figures.Job]:
             lpv = CertifiedLpv(d, None, checks)  # type: ignore[arg-type]  (no certificate yet)
-            return dataclasses.replace(self, lpv=lpv).figure_jobs(Path(tmp))
+            return dataclasses.replace(self, lpv=lpv).figure_jobs(folder)
 
-        with tempfile.TemporaryDirectory(prefix="maglev_figures_") as tmp:
-            todo = jobs(dense)
-            if dense is not None:
-                earlier = {figures.job_path(job).name for job in jobs(None)}
-                todo = [job for job in todo if figures.job_path(job).name not in earlier]
-            return {p.name: p.read_bytes() for p in (job() for job in todo)}
+        if dense is None:
+            return jobs(None)
+        earlier = {figures.job_path(job).name for job in jobs(None)}
+        return [job for job in jobs(dense) if figures.job_path(job).name not in earlier]
 
     def figure_jobs(self, folder: Path) -> list[figures.Job]:
         """One job per design figure in `folder` (figures.render draws them); without the
@@ -430,7 +428,7 @@ def run_design(
                 settings,
                 frozen_gamma=lambda: np.array([row["gamma_lmi"] for row in grid()]),
                 parallel=parallel,
-                draw=lambda d, dense: provisional(grid()).draw_beside(d, dense),
+                draw=lambda d, dense, folder: provisional(grid()).jobs_beside(d, dense, folder),
             )
         except SynthesisError as e:
             raise SynthesisError(f"{where}LPV synthesis between the design points: {e}") from e
