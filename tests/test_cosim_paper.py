@@ -4,6 +4,7 @@ design stage."""
 import dataclasses
 import json
 import math
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -29,6 +30,7 @@ from maglev_lpv.paper.studies import (
     grouped,
     study_rows,
 )
+from support import write_controllers
 
 TABLES = {
     "hinf_pointing": lead_lag_table(wc=0.2, name="hinf_pointing"),
@@ -281,3 +283,32 @@ def test_grouped_names_a_second_value_only_where_it_matters():
     entries.append(Entry("20°", "latch", None))
     assert grouped(entries, ["1°", "latch"]) == "15°: 568 s, 20° (1°): 506 s, 20° (latch): never"
     assert grouped([Entry("0.1 s", "", 298.0)]) == "0.1 s: 298 s"
+
+
+@pytest.mark.slow
+def test_a_basis_is_designed_and_run_in_a_child_beside_the_caller(tmp_path, caplog):
+    """start_bases forks the basis design (synthesis, certificate, checks, its native LPV FMU,
+    the four ramps) and returns at once; finish_bases gives its result, logged by the parent
+    only (the child's own steps would interleave with the parent's log)."""
+    from maglev_lpv.api import build_fmus
+    from maglev_lpv.design.background import can_fork
+    from maglev_lpv.paper.bases import LPV_FMU, finish_bases, start_bases
+
+    controllers = write_controllers(tmp_path / "controllers")
+    fmus = tmp_path / "fmus"
+    build_fmus(controllers, fmus, kind="native", platforms=["linux64"])
+    with caplog.at_level("INFO", logger="maglev_lpv"):
+        pending = start_bases(tmp_path / "bases", controllers, fmus, None, ("quartic",))
+        assert pending["quartic"].forked == can_fork()
+        (r,) = finish_bases(pending)
+    assert r.basis == "quartic" and set(r.runs) == set(RAMPS)
+    assert all(run.controller == "lpv" and run.metrics for run in r.runs.values())
+    assert 0 < r.gamma_opt <= r.gamma <= r.certificate
+    assert r.failure is None if r.certified else "basis 'quartic'" in r.failure
+    folder = tmp_path / "bases" / "quartic"
+    table = (folder / "controllers" / "lpv.json").read_bytes()
+    assert json.loads(table)["basis"] == r.describe  # {1, r, r², r³, r⁴}
+    with zipfile.ZipFile(folder / "fmus" / f"{LPV_FMU}.fmu") as z:  # the runs' FMU has it
+        assert z.read("resources/lpv.json") == table
+    assert "basis quartic: γ_opt" in caplog.text
+    assert "LPV: certificate" not in caplog.text  # the child's steps, not logged

@@ -1,15 +1,16 @@
 """What the paper's storage basis costs: the LPV design with every other basis of
-design.settings.BASES (in parallel processes, one BLAS thread each), its certificate and checks
-(a basis that fails them is shown as "not certified", never shipped), and its controller run on
-the paper's four ramps through native FMUs."""
+design.settings.BASES (each in a child process with one BLAS thread, beside the paper job's
+other work), its certificate and checks (a basis that fails them is shown as "not certified",
+never shipped), and its controller run on the paper's four ramps through native FMUs."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
 import logging
-import multiprocessing
 import shutil
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,6 +19,7 @@ import numpy as np
 from maglev_lpv.cosim.master import CoSimulation
 from maglev_lpv.cosim.run import Run, run_scenario
 from maglev_lpv.cosim.scenario import SCENARIO_DIR, load_scenario
+from maglev_lpv.design.background import Background
 from maglev_lpv.design.plant import NOMINAL_PLANT
 from maglev_lpv.design.settings import BASES, PAPER_DESIGN
 from maglev_lpv.design.weights import paper_weights
@@ -52,18 +54,41 @@ class BasisResult:
         return self.failure is None
 
 
-def _design(basis: str, frozen_gamma: list[float] | None, folder: str) -> BasisResult:
-    """The paper's LPV design with `basis` (its table in folder/lpv.json), in a worker process
-    with one BLAS thread."""
+@contextlib.contextmanager
+def _quiet(logger: logging.Logger) -> Iterator[None]:
+    """Only warnings and errors from `logger` for the time (in this process)."""
+    level = logger.level
+    logger.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
+def _basis(
+    basis: str, frozen_gamma: list[float] | None, folder: Path, native_fmus: Path
+) -> BasisResult:
+    """The paper's LPV design with `basis` (its table in folder/controllers/lpv.json), its
+    native FMUs in folder/fmus (native_fmus with this LpvController.fmu) and its runs of the
+    paper's ramps; with one BLAS thread (its own process runs beside others)."""
     from threadpoolctl import threadpool_limits
 
     from maglev_lpv.design.lpv import check_failure, checked_lpv
 
     settings = dataclasses.replace(PAPER_DESIGN, basis=basis)
-    with threadpool_limits(1):
+    # finish_bases logs the result; the steps would interleave with the caller's own log
+    with threadpool_limits(1), _quiet(logging.getLogger("maglev_lpv")):
         frozen = None if frozen_gamma is None else np.asarray(frozen_gamma)
-        c = checked_lpv(NOMINAL_PLANT, paper_weights(), settings, frozen)
-    c.table.write(Path(folder) / "lpv.json")
+        # parallel=False: it runs beside the caller's work (in a child where it can fork)
+        c = checked_lpv(NOMINAL_PLANT, paper_weights(), settings, frozen, parallel=False)
+        c.table.write(folder / "controllers" / "lpv.json")
+        fmus = folder / "fmus"
+        shutil.rmtree(fmus, ignore_errors=True)
+        shutil.copytree(native_fmus, fmus, ignore=shutil.ignore_patterns(f"{LPV_FMU}.fmu"))
+        _lpv_fmu(folder / "controllers", fmus)
+        ramps = {key: load_scenario(SCENARIO_DIR / f"{name}.toml") for key, name in RAMPS.items()}
+        with CoSimulation(fmus) as sim:
+            runs = {key: run_scenario(sc, sim, ["lpv"])[0] for key, sc in ramps.items()}
     d = c.design
     return BasisResult(
         basis,
@@ -75,6 +100,7 @@ def _design(basis: str, frozen_gamma: list[float] | None, folder: str) -> BasisR
         c.dense.min_pm_deg,
         c.dense.min_gm_db,
         check_failure(c, settings),
+        runs,
     )
 
 
@@ -107,44 +133,40 @@ def _lpv_fmu(controllers: Path, fmus: Path) -> None:
     build_native_fmu(spec, controllers, fmus, toolchains(["linux64"]))
 
 
-def compare_bases(
+Pending = dict[str, Background[BasisResult]]
+"""The basis comparisons started by start_bases, by basis."""
+
+
+def start_bases(
     out: Path,
     controllers: Path,
     native_fmus: Path | None,
     frozen_gamma: list[float] | None = None,
     bases: tuple[str, ...] = OTHER_BASES,
-) -> list[BasisResult]:
-    """Design, check and run the LPV controller of every basis in `bases` into out/<basis>/
-    (controllers/, fmus/: `native_fmus` with that basis' LpvController.fmu); the H∞
+) -> Pending:
+    """Start designing, checking and running the LPV controller of every basis in `bases` into
+    out/<basis>/ (controllers/, fmus/: `native_fmus` with that basis' LpvController.fmu), each
+    in a forked child process (design.background) while the caller goes on; the H∞
     controllers are those of `controllers`. frozen_gamma: the frozen LTI optima of the
-    synthesis grid, if known. The designs run in parallel processes (spawned: one BLAS thread
-    each). Nothing (an empty list, logged) without native FMUs."""
+    synthesis grid, if known. Nothing (logged) without native FMUs. finish_bases waits."""
     if bases and native_fmus is None:
         log.warning("storage bases not compared: no native FMUs to run them on")
-        return []
+        return {}
     folders = {b: Path(out) / b for b in bases}
     for folder in folders.values():
         (folder / "controllers").mkdir(parents=True, exist_ok=True)
         for name in ("hinf_pointing", "hinf_slewing"):
             shutil.copyfile(controllers / f"{name}.json", folder / "controllers" / f"{name}.json")
-    if not bases:
-        return []
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=max(1, len(bases)), mp_context=context) as pool:
-        futures = {
-            b: pool.submit(_design, b, frozen_gamma, str(folders[b] / "controllers")) for b in bases
-        }
-        results = [futures[b].result() for b in bases]
-    ramps = {key: load_scenario(SCENARIO_DIR / f"{name}.toml") for key, name in RAMPS.items()}
-    for r in results:
-        folder = folders[r.basis]
-        fmus = folder / "fmus"
-        shutil.rmtree(fmus, ignore_errors=True)
-        shutil.copytree(native_fmus, fmus, ignore=shutil.ignore_patterns(f"{LPV_FMU}.fmu"))
-        _lpv_fmu(folder / "controllers", fmus)
-        with CoSimulation(fmus) as sim:
-            for key, scenario in ramps.items():
-                r.runs[key] = run_scenario(scenario, sim, ["lpv"])[0]
+    return {
+        b: Background(functools.partial(_basis, b, frozen_gamma, folders[b], native_fmus))
+        for b in bases
+    }
+
+
+def finish_bases(pending: Pending) -> list[BasisResult]:
+    """The results of start_bases, in its order of bases (each raises what its child raised)."""
+    results = []
+    for r in (job.result() for job in pending.values()):
         log.info(
             "basis %s: γ_opt %.4g, certificate %.4g (%s), min PM %.2f°",
             r.basis,
@@ -153,4 +175,17 @@ def compare_bases(
             "certified" if r.certified else "not certified",
             r.min_pm_deg,
         )
+        results.append(r)
     return results
+
+
+def compare_bases(
+    out: Path,
+    controllers: Path,
+    native_fmus: Path | None,
+    frozen_gamma: list[float] | None = None,
+    bases: tuple[str, ...] = OTHER_BASES,
+) -> list[BasisResult]:
+    """start_bases, then finish_bases: the bases' designs side by side (where this process can
+    fork), and their results."""
+    return finish_bases(start_bases(out, controllers, native_fmus, frozen_gamma, bases))

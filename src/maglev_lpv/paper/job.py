@@ -20,7 +20,7 @@ from maglev_lpv.design.spec import DesignSpec, load_design
 from maglev_lpv.fmu_src.native.compiler import toolchain
 
 from ..api import build_fmus, design_controllers
-from .bases import OTHER_BASES, compare_bases
+from .bases import OTHER_BASES, finish_bases, start_bases
 from .figures import SIGNALS, anti_windup_figure, fig6, study_scale_figure
 from .numbers import DIRECTIONS, HIGH, NOMINAL, OPPOSING, RAMPS
 from .report import write_report
@@ -113,6 +113,12 @@ def run_paper(
         build_fmus(out / "controllers", out / "fmus", kind=kind, platforms=platforms)
         native = _native_fmus(out, kind)  # the studies', and the fine runs' where fine_native
     fine_fmus = native if fine_native and native is not None else out / "fmus"
+    # the bases' designs (CPU-bound, each in a forked child) run beside the simulations and the
+    # studies: they fill what the two cores leave idle there; forked now, while this process
+    # has no other thread (the studies' Dask cluster leaves one)
+    summary = d.summary()
+    frozen = [row["gamma_lmi"] for row in summary.get("frozen_grid", [])] or None
+    basis_runs = start_bases(out / "bases", out / "controllers", native, frozen, bases)
     runs: dict[tuple[str, str], Run] = {}
     first = [RAMPS[c, d] for d in DIRECTIONS for c in (NOMINAL, HIGH)]
     paths = sorted(
@@ -141,12 +147,11 @@ def run_paper(
         write_runs(list(runs.values()), out / "runs", csv=False)
     with stage("fine", f"paper runs again at a {FINE_STEP_S} s step", stages):
         fine_runs = list(run_tasks(fine_fmus, fine_tasks, workers))
-    summary = d.summary()
     with stage("studies", "sensitivity studies (native FMUs, campaigns)", stages):
         studies = run_studies(out, native)
-    with stage("bases", f"the LPV design with the bases {', '.join(bases) or '—'}", stages):
-        frozen = [row["gamma_lmi"] for row in summary.get("frozen_grid", [])] or None
-        compared = compare_bases(out / "bases", out / "controllers", native, frozen, bases)
+    title = f"the LPV design with the bases {', '.join(bases) or '—'} (begun after the FMUs)"
+    with stage("bases (the rest)", title, stages):
+        compared = finish_bases(basis_runs)
     with stage("report", "figures and report", stages):
         if studies is not None and studies.raw.get("scale"):
             study_scale_figure(studies.raw["scale"], out)
