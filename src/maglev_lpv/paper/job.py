@@ -16,6 +16,7 @@ from typing import Any
 
 from maglev_lpv.cosim.run import Run, run_tasks, write_runs
 from maglev_lpv.cosim.scenario import load_scenario, shipped_scenarios
+from maglev_lpv.design.background import Background
 from maglev_lpv.design.spec import DesignSpec, load_design
 from maglev_lpv.fmu_src.native.compiler import toolchain
 
@@ -145,6 +146,15 @@ def run_paper(
         for run in done:  # the rest (exhausting it ends the worker processes)
             runs[run.scenario.name, run.controller] = run
         write_runs(list(runs.values()), out / "runs", csv=False)
+
+    def run_figures() -> None:
+        for direction in DIRECTIONS:
+            for signal in SIGNALS:
+                fig6(runs, out, direction, signal)
+        anti_windup_figure(runs, out, list(AW_FIGURE), AW_SUFFIX)
+
+    # drawn in a forked child from now on (the report stage has one core to itself otherwise)
+    figures_beside = Background(run_figures)
     with stage("fine", f"paper runs again at a {FINE_STEP_S} s step", stages):
         fine_runs = list(run_tasks(fine_fmus, fine_tasks, workers))
     with stage("studies", "sensitivity studies (native FMUs, campaigns)", stages):
@@ -155,10 +165,7 @@ def run_paper(
     with stage("report", "figures and report", stages):
         if studies is not None and studies.raw.get("scale"):
             study_scale_figure(studies.raw["scale"], out)
-        for direction in DIRECTIONS:
-            for signal in SIGNALS:
-                fig6(runs, out, direction, signal)
-        anti_windup_figure(runs, out, list(AW_FIGURE), AW_SUFFIX)
+        figures_beside.result()
         report = write_report(
             out, runs, stages, summary, fine_runs, (AW_STEP, AW_SUFFIX), label, studies, compared
         )
