@@ -17,7 +17,6 @@ import ctypes
 import functools
 import hashlib
 import logging
-import os
 import platform
 import subprocess
 import sys
@@ -27,7 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from maglev_lpv.ccompiler import system_c_compiler
+from maglev_lpv.ccompiler import cache_dir, intact, store, system_c_compiler
 
 if TYPE_CHECKING:  # (the CSV writer needs neither fmpy nor the signals)
     from .fmi import Slave
@@ -83,43 +82,15 @@ def _slave_struct(slave: Slave) -> _Slave:
     )
 
 
-def cache_dir() -> Path:
-    """Where the compiled library is kept: $MAGLEV_LPV_CACHE, else $XDG_CACHE_HOME/maglev-lpv,
-    else ~/.cache/maglev-lpv."""
-    if os.environ.get("MAGLEV_LPV_CACHE"):
-        return Path(os.environ["MAGLEV_LPV_CACHE"])
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "maglev-lpv"
-
-
-def _digest(binary: Path) -> Path:
-    """The file beside `binary` holding the SHA-256 its build wrote."""
-    return binary.with_suffix(".sha256")
-
-
-def _intact(binary: Path) -> bool:
-    """Whether `binary` is the file its build wrote: loading a damaged library (e.g. one cut
-    short) can kill the process with SIGBUS inside dlopen instead of raising."""
-    try:
-        return _digest(binary).read_text() == hashlib.sha256(binary.read_bytes()).hexdigest()
-    except OSError:
-        return False
-
-
 def _build(cc: str, binary: Path) -> None:
-    """Compile SOURCE into `binary` and its digest (each replaced atomically: a concurrent
-    build leaves whole files, at worst a digest that asks for another build)."""
-    binary.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="maglev_loop_", dir=binary.parent) as tmp:
+    """Compile SOURCE into the cached `binary` (with its digest)."""
+    with tempfile.TemporaryDirectory(prefix="maglev_loop_") as tmp:
         built = Path(tmp) / binary.name
         cmd = [cc, *FLAGS, "-o", str(built), str(SOURCE), "-lm"]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
             raise OSError(f"{' '.join(cmd)}: {(proc.stderr or proc.stdout).strip()}")
-        digest = _digest(built)
-        digest.write_text(hashlib.sha256(built.read_bytes()).hexdigest())
-        os.replace(built, binary)
-        os.replace(digest, _digest(binary))
+        store(built, binary)
 
 
 POW10_Q = (-300, 345)
@@ -168,7 +139,7 @@ def library() -> ctypes.CDLL | None:
         key.update(repr((cc, FLAGS, sys.platform, platform.machine())).encode())
         try:
             binary = cache_dir() / f"native_loop-{key.hexdigest()[:16]}.so"
-            if not _intact(binary):  # not built yet, or damaged (disk trouble, a bad copy)
+            if not intact(binary):  # not built yet, or damaged (disk trouble, a bad copy)
                 _build(cc, binary)
             return _bind(ctypes.CDLL(str(binary)))
         except (OSError, RuntimeError) as e:  # RuntimeError: Path.home() unknown

@@ -236,3 +236,57 @@ def test_build_fmus_command_builds_the_platforms_asked_for(built, tmp_path, caps
     with pytest.raises(SystemExit):
         main([*args, "--kind", "native", "--platform", "win32"])
     assert "invalid choice: 'win32'" in capsys.readouterr().err
+
+
+def _native(controllers: Path, out: Path) -> dict[str, Path]:
+    return build_fmus(controllers, out, kind="native", platforms=["linux64"])
+
+
+def _guid_and_binary(fmu: Path) -> tuple[str, bytes]:
+    with zipfile.ZipFile(fmu) as z:
+        binary = z.read(f"binaries/linux64/{fmu.stem}.so")
+    return read_model_description(str(fmu)).guid, binary
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="linux64 binaries")
+def test_native_binaries_come_from_the_cache_when_the_sources_are_the_same(
+    tmp_path: Path, monkeypatch
+) -> None:
+    """The GUID fingerprints the model description, so the same controllers give the same C
+    sources and the cached binary; other controllers, or a damaged cache entry, are compiled."""
+    from maglev_lpv.fmu_src.native import compiler
+
+    monkeypatch.setenv("MAGLEV_LPV_CACHE", str(tmp_path / "cache"))
+    controllers = write_controllers(tmp_path / "c")
+    first = _native(controllers, tmp_path / "first")
+    compiled = []
+    real = compiler._compile
+    monkeypatch.setattr(compiler, "_compile", lambda *a: compiled.append(a[3]) or real(*a))
+    again = _native(controllers, tmp_path / "again")
+    assert compiled == []
+    for name in first:
+        assert _guid_and_binary(again[name]) == _guid_and_binary(first[name])
+    # a damaged entry (cut short) is not used
+    for entry in (tmp_path / "cache" / "fmu-binaries").glob("*-LpvController.so"):
+        entry.write_bytes(entry.read_bytes()[:100])
+    _native(controllers, tmp_path / "damaged")
+    assert compiled == ["LpvController"]
+    # another LPV table, even one the runtime reads the same (only γ changed): another GUID,
+    # so other sources, compiled (an importer that caches FMUs by GUID must not mix the two)
+    other = write_controllers(tmp_path / "other")
+    table = json.loads((other / "lpv.json").read_text())
+    table["gamma"] *= 2
+    (other / "lpv.json").write_text(json.dumps(table))
+    changed = _native(other, tmp_path / "changed")
+    assert compiled == ["LpvController", "LpvController"]
+    guid, binary = _guid_and_binary(changed["LpvController"])
+    assert guid != _guid_and_binary(first["LpvController"])[0]
+    assert guid.encode() in binary  # what fmi2Instantiate compares
+    # the cache keeps the most recently used CACHED_BINARIES binaries
+    monkeypatch.setattr(compiler, "CACHED_BINARIES", 3)
+    table["gamma"] *= 2
+    (other / "lpv.json").write_text(json.dumps(table))
+    _native(other, tmp_path / "pruned")
+    kept = sorted((tmp_path / "cache" / "fmu-binaries").glob("*.so"))
+    assert len(kept) == 3 and len(list(kept[0].parent.glob("*.sha256"))) == 3
+    assert any(f.name.endswith("-LpvController.so") for f in kept)  # the one just built

@@ -3,7 +3,11 @@ cross-compiled with Zig (`python -m ziglang cc`, the optional extra `maglev-lpv[
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import importlib.metadata
 import importlib.util
+import os
 import platform as host
 import shutil
 import subprocess
@@ -13,7 +17,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from maglev_lpv.ccompiler import system_c_compiler
+from maglev_lpv.ccompiler import cache_dir, digest_path, intact, store, system_c_compiler
 from maglev_lpv.errors import FmuError
 
 PLATFORMS = ("linux64", "win64", "darwin64")
@@ -27,6 +31,8 @@ SUFFIX = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}
 FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Wextra")
 """-ffp-contract=off: no fused multiply-add, so that the results are those of the Python
 runtime's IEEE operations on every target."""
+CACHED_BINARIES = 360
+"""Binaries kept in the build cache (20 designs' six FMUs on three platforms, ~30 MB)."""
 
 
 @dataclass(frozen=True)
@@ -66,15 +72,51 @@ def toolchain(platform: str) -> Toolchain:
 
 def compile_binary(tool: Toolchain, sources: Path, files: list[str], model: str, out: Path) -> Path:
     """Compile `files` (in the folder `sources`) into out/<model><suffix>; FmuError with the
-    compiler's output if it fails."""
+    compiler's output if it fails. A binary built before from the same sources, flags and
+    compiler is taken from the cache (ccompiler.cache_dir()/fmu-binaries), as ccache would."""
     if tool.command is None:
         raise FmuError(f"cannot build {tool.platform}: {tool.reason}")
     out.mkdir(parents=True, exist_ok=True)
     name = f"{model}{SUFFIX[tool.platform]}"
+    try:
+        cached = cache_dir() / "fmu-binaries" / f"{_cache_key(tool, sources, model)}-{name}"
+    except (OSError, RuntimeError):  # RuntimeError: Path.home() unknown
+        cached = None
+    if cached is not None and intact(cached):
+        with contextlib.suppress(OSError):
+            os.utime(cached)  # recently used: pruned last
+        return Path(shutil.copyfile(cached, out / name))
     with tempfile.TemporaryDirectory(prefix="maglev_cc_") as tmp:  # (Zig adds .pdb, .lib)
         binary = Path(tmp) / name
         _compile(tool, sources, files, model, binary)
+        if cached is not None:
+            with contextlib.suppress(OSError):  # a cache that cannot be written: no cache
+                store(binary, cached)
+                _prune(cached.parent)
         return Path(shutil.copyfile(binary, out / name))
+
+
+def _prune(folder: Path) -> None:
+    """Keep the CACHED_BINARIES most recently used binaries of the cache (and their digests)."""
+    binaries = [f for f in folder.iterdir() if f.suffix in SUFFIX.values()]
+    binaries.sort(key=lambda f: f.stat().st_mtime_ns, reverse=True)
+    for f in binaries[CACHED_BINARIES:]:
+        for path in (f, digest_path(f)):
+            path.unlink(missing_ok=True)
+
+
+def _cache_key(tool: Toolchain, sources: Path, model: str) -> str:
+    """What a binary depends on: every file in `sources` (names and bytes), the command and
+    flags, and the compiler (the ziglang version, or the system compiler's size and mtime)."""
+    key = hashlib.sha256(repr((tool.command, FLAGS, tool.platform, model)).encode())
+    if tool.command[0] == sys.executable:
+        key.update(f"ziglang {importlib.metadata.version('ziglang')}".encode())
+    else:
+        cc = Path(shutil.which(tool.command[0]) or tool.command[0]).resolve()
+        key.update(repr((str(cc), cc.stat().st_size, cc.stat().st_mtime_ns)).encode())
+    for f in sorted(sources.iterdir()):
+        key.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    return key.hexdigest()[:32]
 
 
 def _compile(tool: Toolchain, sources: Path, files: list[str], model: str, binary: Path) -> None:

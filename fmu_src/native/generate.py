@@ -3,7 +3,10 @@ pythonfmu_build.model_description) and its C data (model_data.h / model_data.c).
 
 from __future__ import annotations
 
+import copy
+import hashlib
 import json
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement, tostring
@@ -81,7 +84,27 @@ def native_model_description(spec: FmuSpec, controllers_dir: Path) -> Element:
     files = SubElement(cosim, "SourceFiles")
     for name in source_files(spec):
         SubElement(files, "File", name=name)
+    xml.set("guid", fingerprint(xml, spec, controllers_dir))
     return xml
+
+
+def fingerprint(xml: Element, spec: FmuSpec, controllers_dir: Path) -> str:
+    """A GUID that fingerprints the FMU: a UUID of the SHA-256 of the modelDescription without
+    its guid and generationDateAndTime, the parameters, the controller and resource files and
+    the C sources. An FMU built again from the same inputs has the same GUID, hence the same C
+    sources (and compiler.compile_binary's cached binaries); any other FMU has another (an
+    importer that caches FMUs by GUID never mixes two)."""
+    xml = copy.deepcopy(xml)
+    for key in ("guid", "generationDateAndTime"):
+        xml.attrib.pop(key, None)
+    h = hashlib.sha256(tostring(xml))
+    h.update(json.dumps(spec.parameters, sort_keys=True).encode())
+    model = model_source(spec)
+    sources = [C_DIR / f for f in (*COMMON_SOURCES, *COMMON_HEADERS, f"{model}.c", f"{model}.h")]
+    resources = [Path(controllers_dir) / f for f in (*spec.controller_files, *spec.resource_files)]
+    for f in (*sources, *resources):
+        h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    return str(uuid.UUID(bytes=h.digest()[:16], version=5))
 
 
 def c_double(x: float) -> str:
