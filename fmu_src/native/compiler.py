@@ -108,12 +108,12 @@ def _prune(folder: Path) -> None:
 def _cache_key(tool: Toolchain, sources: Path, model: str) -> str:
     """What a binary depends on: every file in `sources` (names and bytes), the command and
     flags, and the compiler (the ziglang version, or the system compiler's size and mtime)."""
-    key = hashlib.sha256(repr((tool.command, FLAGS, tool.platform, model)).encode())
-    if tool.command[0] == sys.executable:
-        key.update(f"ziglang {importlib.metadata.version('ziglang')}".encode())
+    if tool.command[0] == sys.executable:  # Zig, whichever name this interpreter was run by
+        compiler = ("ziglang", importlib.metadata.version("ziglang"), *tool.command[3:])
     else:
         cc = Path(shutil.which(tool.command[0]) or tool.command[0]).resolve()
-        key.update(repr((str(cc), cc.stat().st_size, cc.stat().st_mtime_ns)).encode())
+        compiler = (str(cc), cc.stat().st_size, cc.stat().st_mtime_ns, *tool.command[1:])
+    key = hashlib.sha256(repr((compiler, FLAGS, tool.platform, model)).encode())
     for f in sorted(sources.iterdir()):
         key.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
     return key.hexdigest()[:32]
