@@ -177,15 +177,3 @@ def finish_bases(pending: Pending) -> list[BasisResult]:
         )
         results.append(r)
     return results
-
-
-def compare_bases(
-    out: Path,
-    controllers: Path,
-    native_fmus: Path | None,
-    frozen_gamma: list[float] | None = None,
-    bases: tuple[str, ...] = OTHER_BASES,
-) -> list[BasisResult]:
-    """start_bases, then finish_bases: the bases' designs side by side (where this process can
-    fork), and their results."""
-    return finish_bases(start_bases(out, controllers, native_fmus, frozen_gamma, bases))
